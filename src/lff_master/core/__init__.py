@@ -1,0 +1,1 @@
+"""lff_master/core."""
