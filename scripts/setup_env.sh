@@ -99,10 +99,23 @@ if ! venv_ok; then
   rm -rf "$BUILD_DIR/lff_interfaces"   # configured for the old venv
 fi
 {
-  echo "# written by scripts/setup_env.sh; read by scripts/venv_exec.sh"
+  echo "# written by scripts/setup_env.sh: the mode this venv was made with"
   echo "LFF_ROS=$ROS"
-  [[ "$ROS" == system ]] && echo "LFF_ROS_SETUP=$ROS_SETUP"
+  if [[ "$ROS" == system ]]; then echo "LFF_ROS_SETUP=$ROS_SETUP"; fi
 } > "$ENV_FILE"
+# `source .venv/setup.bash` puts the venv and its ROS into a shell (scripts/venv_exec.sh does the same).
+{
+  echo "# written by scripts/setup_env.sh (ROS=$ROS). Source it from bash: source $VENV/setup.bash"
+  if [[ "$ROS" == system ]]; then
+    echo "[ \"\${ROS_DISTRO:-}\" = jazzy ] || source '$ROS_SETUP'"
+    echo "# LD_LIBRARY_PATH, AMENT_PREFIX_PATH, PYTHONPATH, PATH for what lff_interfaces installed here:"
+    echo "source '$VENV/share/lff_interfaces/local_setup.bash'"
+  else
+    echo "# the venv's python re-execs itself with LD_LIBRARY_PATH unless this guard is inherited"
+    echo "unset _ROS_WHEELS_BOOTSTRAP_COMPLETE"
+  fi
+  echo "source '$VENV/bin/activate'"
+} > "$VENV/setup.bash"
 
 PY="$VENV/bin/python"
 PYVER="$("$PY" -c 'import sys; print("%d.%d" % sys.version_info[:2])')"
@@ -118,9 +131,18 @@ if ! stamp_ok deps "$DEPS_KEY"; then
   if [[ "$ROS" == wheels ]]; then
     pip_install -r requirements/ros-wheels.txt -r requirements/python.txt
   else
-    # Keep the system's numpy: the apt ROS message modules are compiled against it.
+    # Keep the system's numpy (the apt ROS message modules are compiled against it): drop our pin and
+    # hold pip at the system version so no dependency upgrades it inside the venv.
     grep -v -i '^numpy\b' requirements/python.txt > "$VENV/.python-reqs-system.txt"
-    pip_install -r "$VENV/.python-reqs-system.txt"
+    : > "$VENV/.constraints-system.txt"
+    if sys_np="$("$PY" -c 'import numpy; print(numpy.__version__)' 2>/dev/null)"; then
+      log "keeping the system numpy $sys_np"
+      echo "numpy==$sys_np" > "$VENV/.constraints-system.txt"
+    else
+      grep -i '^numpy\b' requirements/python.txt > "$VENV/.python-reqs-system.txt.np" || true
+      cat "$VENV/.python-reqs-system.txt.np" >> "$VENV/.python-reqs-system.txt"
+    fi
+    pip_install -r "$VENV/.python-reqs-system.txt" -c "$VENV/.constraints-system.txt"
   fi
   stamp_set deps "$DEPS_KEY"
   rm -f "$STAMPS/interfaces" "$STAMPS/project"
@@ -169,8 +191,6 @@ if ! stamp_ok interfaces "$IFACE_KEY" || [[ ! -f "$VENV/$SITE_REL/lff_interfaces
     -DPython3_EXECUTABLE="$PY"
     -DPYTHON_INSTALL_DIR="$SITE_REL"
   )
-  # ROS=system has no bootstrapper setting LD_LIBRARY_PATH: let the installed libraries find each other.
-  [[ "$ROS" == system ]] && cmake_args+=(-DCMAKE_INSTALL_RPATH="$VENV/lib")
   log "configuring lff_interfaces ($IFACE_BUILD)"
   "$CMAKE" "${cmake_args[@]}" > "$IFACE_BUILD.configure.log" 2>&1 \
     || { tail -n 40 "$IFACE_BUILD.configure.log" >&2; die "cmake configure failed, full log: $IFACE_BUILD.configure.log"; }
@@ -186,17 +206,9 @@ else
   log "lff_interfaces up to date"
 fi
 
-# ROS=system: the typesupport dispatch finds our libraries through LD_LIBRARY_PATH and the ament index
-# through AMENT_PREFIX_PATH; this .pth adds the venv to both when the venv's python starts.
-if [[ "$ROS" == system ]]; then
-  cat > "$VENV/$SITE_REL/lff_venv_ros_env.pth" <<'EOF'
-import os, sys; [os.environ.__setitem__(_k, os.pathsep.join([_v] + [_p for _p in os.environ.get(_k, '').split(os.pathsep) if _p and _p != _v])) for _k, _v in (('LD_LIBRARY_PATH', os.path.join(sys.prefix, 'lib')), ('AMENT_PREFIX_PATH', sys.prefix))]
-EOF
-fi
-
 # --- 5. the project itself, editable -------------------------------------------------------------------
 PROJ_KEY="$(hash_of "deps=$DEPS_KEY" "$ROOT/pyproject.toml")"
-if ! stamp_ok project "$PROJ_KEY" || ! "$PY" -m pip show -q lff >/dev/null 2>&1; then
+if ! stamp_ok project "$PROJ_KEY" || ! compgen -G "$VENV/$SITE_REL/lff-*.dist-info" >/dev/null; then
   log "pip install -e . (lff)"
   pip_install --no-deps --no-build-isolation -e "$ROOT"
   stamp_set project "$PROJ_KEY"

@@ -77,12 +77,34 @@ EXPECTED_FIELDS = {
     },
 }
 NAMES = sorted(EXPECTED_FIELDS)
+# Every interface in msg/ (others may add messages: they get the generic checks below).
+ALL_NAMES = sorted(p.stem for p in MSG_DIR.glob("*.msg"))
+
+_INT_BITS = {"octet": 8, "uint8": 8, "uint16": 16, "uint32": 32, "uint64": 64}
+_SINT_BITS = {"int8": 8, "int16": 16, "int32": 32, "int64": 64}
 
 
 def _msg_class(name: str):
     import lff_interfaces.msg
 
     return getattr(lff_interfaces.msg, name)
+
+
+def _scalar(typ: str, i: int):
+    """A non-default value of a rosidl basic type (i varies it per field)."""
+    if typ in ("double", "float"):
+        return 0.25 * (i + 1) if typ == "float" else math.pi * (i + 1)  # float: exact in 32 bit
+    if typ in _INT_BITS:
+        return 2 ** _INT_BITS[typ] - 1 - i  # the top of the range: catches a signed/unsigned mix-up
+    if typ in _SINT_BITS:
+        return -(2 ** (_SINT_BITS[typ] - 1)) + i
+    if typ == "boolean":
+        return True
+    if typ in ("string", "wstring"):
+        return f"v{i}-\u00e9"
+    if typ == "char":
+        return 65 + i
+    raise AssertionError(f"no sample value for type {typ}: extend test_interfaces._scalar")
 
 
 def _sample(name: str):
@@ -94,31 +116,26 @@ def _sample(name: str):
     for i, (field, typ) in enumerate(msg.get_fields_and_field_types().items()):
         if typ == "std_msgs/Header":
             value = Header(stamp=Time(sec=1_700_000_000 + i, nanosec=123_456_789), frame_id="world")
-        elif typ == "uint64":
-            value = 2**63 + 17 * i  # above int64 range: catches a signed/unsigned mix-up
-        elif typ == "string":
-            value = f"{field}-\u00e9"
-        elif typ == D:
-            value = [0.1 * i, -1.5e-9, 3.0e6, math.pi]
-        elif typ == "sequence<boolean>":
-            value = [True, False, True]
-        elif typ == "sequence<uint64>":
-            value = [0, 1, 2**64 - 1]
-        elif typ == "sequence<string>":
-            value = ["/master/pose", "/slave/wrench"]
-        else:  # pragma: no cover - a new field type: extend this table
-            raise AssertionError(f"{name}.{field}: no sample value for type {typ}")
+        elif typ.startswith("sequence<") and typ.endswith(">"):
+            inner = typ[len("sequence<"):-1].split(",")[0]
+            value = [_scalar(inner, i), _scalar(inner, i + 1), _scalar(inner, i + 2)]
+            if inner in ("double", "float"):
+                value.append(-1.5e-9)
+        elif typ.endswith("]") and "[" in typ:  # fixed-size array T[N]
+            inner, n = typ[:-1].split("[")
+            value = [_scalar(inner, i + k) for k in range(int(n))]
+        else:
+            value = _scalar(typ, i)
         setattr(msg, field, value)
     return msg
 
 
 def test_message_files_and_classes_match():
-    """Every msg/*.msg has a generated class, and every expected class has its .msg file."""
-    on_disk = sorted(p.stem for p in MSG_DIR.glob("*.msg"))
-    assert on_disk == NAMES
+    """Every documented message has its .msg file, and every msg/*.msg has a generated class."""
+    assert set(NAMES) <= set(ALL_NAMES)
     import lff_interfaces.msg
 
-    for name in NAMES:
+    for name in ALL_NAMES:
         assert hasattr(lff_interfaces.msg, name), f"lff_interfaces.msg.{name} was not generated"
 
 
@@ -128,7 +145,7 @@ def test_fields_are_the_documented_ones(name):
     assert list(fields.items()) == list(EXPECTED_FIELDS[name].items())
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", ALL_NAMES)
 def test_serialization_round_trip(name):
     from rclpy.serialization import deserialize_message, serialize_message
 
@@ -171,7 +188,7 @@ def ros_context():
         ctx.try_shutdown()
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", ALL_NAMES)
 def test_type_hash_available_and_consistent(name, ros_context):
     import rclpy
 
@@ -190,7 +207,7 @@ def test_type_hash_available_and_consistent(name, ros_context):
         node.destroy_node()
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", ALL_NAMES)
 def test_type_hash_matches_rosbags(name):
     """The recorder writes bags with rosbags: its RIHS01 hash from the .msg text must agree."""
     typesys = pytest.importorskip("rosbags.typesys")
