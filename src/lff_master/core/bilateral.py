@@ -1,0 +1,46 @@
+"""Master side of the delayed bilateral controller (position-computed force, P-Fc) with channel TDPA.
+
+The slave sends back its coupling force F_c; the master renders F~_m = C2 F_c(t - T_b) (C2: the paper's
+environmental force feedback gain, eq. 2). With the channel TDPA on, an impedance-type passivity
+controller adds a damping beta V_m whenever the master-side observer W_M = E_in^S(received) - E_out^M
+would go negative, and the master's energy is booked after the PC has acted (TDPN, see
+``lff_channel.tdpn``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from lff_channel.tdpn import PortEnergyCounter
+
+__all__ = ["master_channel_step"]
+
+FloatArray = NDArray[np.float64]
+
+
+def master_channel_step(
+    counter: PortEnergyCounter,
+    *,
+    f_c_received: FloatArray,
+    v_m: FloatArray,
+    c2: float,
+    tdpa: bool,
+    beta_max_Ns_m: float,
+    v_floor_m_s: float,
+    dt: float,
+) -> tuple[FloatArray, FloatArray]:
+    """Returns (F~_m [N], beta [N s/m]); books the port energy in ``counter``.
+
+    Power into the channel at the master port is F~_m V_m (the device moves against F~_m).
+    """
+    f_m = c2 * np.asarray(f_c_received, dtype=np.float64)
+    beta = np.zeros_like(f_m)
+    if tdpa:
+        out_step = np.maximum(-f_m * v_m, 0.0) * dt
+        w_next = counter.observer() - out_step
+        v2 = np.maximum(v_m * v_m, v_floor_m_s**2)
+        beta = np.clip(np.where(w_next < 0.0, -w_next / (v2 * dt), 0.0), 0.0, beta_max_Ns_m)
+        f_m = f_m + beta * v_m
+    counter.account(f_m * v_m, dt)
+    return f_m, beta

@@ -1,0 +1,218 @@
+"""The master-side controller: F/T conditioning, gain schedule, gain-port passivity controller and the
+master side of the delayed bilateral controller, as one pure step function per control tick.
+
+Per tick (paper eq. 1-11):
+  1. F_h <- conditioned handle force (``ft_conditioning``).
+  2. alpha <- alpha(F~_e) of the received environment force (eq. 3 / Fig. 8), rate-limited so that a
+     live parameter step (alpha_max, schedule) is a ramp the passivity controller sees as alpha_dot;
+     alpha_dot <- (alpha_k - alpha_{k-1}) / dt.
+  3. F~_m <- C2 F_c(t - T_b) with the master-side channel TDPA (``bilateral``).
+  4. gamma <- gain-port passivity controller (eq. 5, 9 or 10-11; ``passivity``).
+  5. u <- alpha F_h - F~_m - gamma V_m: the actuator command (eq. 6, the human supplies F_h), then the
+     output stage: fade factor (watchdogs), force saturation and force-rate limit.
+The node calls :meth:`MasterController.step` once per tick with a parameter snapshot; the offline
+lockstep simulation calls the very same method.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from numpy.typing import NDArray
+
+from lff_channel.tdpn import PortEnergyCounter
+
+from .bilateral import master_channel_step
+from .ft_conditioning import FTConditioner, FTConditioningParams
+from .gain_schedule import GainScheduleParams, evaluate_alpha
+from .passivity import GainPortState, PassivityParams, gain_port_step
+
+__all__ = ["MasterParamError", "MasterParams", "MasterInputs", "MasterStep", "MasterController"]
+
+FloatArray = NDArray[np.float64]
+
+
+class MasterParamError(ValueError):
+    """Master controller parameters out of range or inconsistent."""
+
+
+@dataclass(frozen=True)
+class MasterParams:
+    """Everything the master controller reads in one tick (a snapshot; replaced atomically).
+
+    c2: environmental force feedback gain C2 [1] (eq. 2), >= 0.
+    channel_tdpa: master-side channel passivity controller on.
+    beta_max_Ns_m: cap of the channel PC damping [N s/m].
+    alpha_rate_max_per_s: bound of |d alpha/dt| applied to the gain [1/s]; a parameter step becomes a
+        ramp the model-based PC sees. Must exceed what the schedule itself produces at contact.
+    force_limit_N: bound of |u| per axis [N]; force_rate_limit_N_s: bound of |du/dt| [N/s].
+    """
+
+    schedule: GainScheduleParams = field(default_factory=GainScheduleParams)
+    passivity: PassivityParams = field(default_factory=PassivityParams)
+    ft: FTConditioningParams = field(default_factory=FTConditioningParams)
+    c2: float = 1.0
+    channel_tdpa: bool = True
+    beta_max_Ns_m: float = 1000.0
+    v_floor_m_s: float = 1e-3
+    alpha_rate_max_per_s: float = 500.0
+    force_limit_N: float = 60.0
+    force_rate_limit_N_s: float = 20000.0
+
+    def __post_init__(self) -> None:
+        checks = (
+            ("c2", self.c2, 0.0, False),
+            ("beta_max_Ns_m", self.beta_max_Ns_m, 0.0, False),
+            ("v_floor_m_s", self.v_floor_m_s, 0.0, True),
+            ("alpha_rate_max_per_s", self.alpha_rate_max_per_s, 0.0, True),
+            ("force_limit_N", self.force_limit_N, 0.0, True),
+            ("force_rate_limit_N_s", self.force_rate_limit_N_s, 0.0, True),
+        )
+        for name, value, lower, strict in checks:
+            if not math.isfinite(value) or value < lower or (strict and value == lower):
+                raise MasterParamError(f"{name} must be finite and {'>' if strict else '>='} {lower}, got {value}")
+
+    def with_method(self, schedule: str | None = None, passivity: str | None = None) -> "MasterParams":
+        out = self
+        if schedule is not None:
+            out = replace(out, schedule=replace(out.schedule, kind=schedule))  # type: ignore[arg-type]
+        if passivity is not None:
+            out = replace(out, passivity=replace(out.passivity, method=passivity))  # type: ignore[arg-type]
+        return out
+
+
+@dataclass(frozen=True)
+class MasterInputs:
+    """One tick's inputs: the newest handle F/T sample (None: no new sample, hold), the device velocity,
+    the newest slave data received (coupling force F_c, environment force F_e, slave E_in), and the
+    fade factor of the safety supervisor (1: normal, 0: command faded out)."""
+
+    f_h_raw: FloatArray | None
+    v_m: FloatArray
+    f_c_received: FloatArray
+    f_e_received: FloatArray
+    e_in_slave_received: FloatArray
+    fade: float = 1.0
+    slave_fade: float = 1.0
+
+
+@dataclass(frozen=True)
+class MasterStep:
+    force_command: FloatArray
+    f_h: FloatArray
+    f_h_accepted: bool
+    alpha: FloatArray
+    alpha_dot: FloatArray
+    dalpha_dfe: FloatArray
+    gamma: FloatArray
+    p_obs: FloatArray
+    e_obs_gain: FloatArray
+    gain_debt: FloatArray
+    beta: FloatArray
+    w_m: FloatArray
+    f_m: FloatArray
+    x_m: FloatArray
+    v_m: FloatArray
+    e_in: FloatArray
+    e_out: FloatArray
+    pc_active: NDArray[np.bool_]
+
+
+@dataclass
+class MasterController:
+    """Stateful master controller for ``n_dof`` axes at period ``dt`` [s]."""
+
+    n_dof: int
+    dt: float = 0.001
+    ft: FTConditioner = field(init=False)
+    gain_port: GainPortState = field(init=False)
+    channel: PortEnergyCounter = field(init=False)
+    x_m: FloatArray = field(init=False)
+    alpha: FloatArray = field(init=False)
+    u_prev: FloatArray = field(init=False)
+    ticks: int = 0
+    _method: tuple[str, str] | None = None
+
+    def __post_init__(self) -> None:
+        if self.n_dof < 1:
+            raise MasterParamError("n_dof must be >= 1")
+        if not (math.isfinite(self.dt) and self.dt > 0.0):
+            raise MasterParamError(f"dt must be > 0, got {self.dt}")
+        self.ft = FTConditioner(self.n_dof)
+        self.gain_port = GainPortState(self.n_dof)
+        self.channel = PortEnergyCounter(self.n_dof)
+        self.x_m = np.zeros(self.n_dof)
+        self.alpha = np.zeros(self.n_dof)
+        self.u_prev = np.zeros(self.n_dof)
+
+    def step(self, params: MasterParams, inputs: MasterInputs) -> MasterStep:
+        dt = self.dt
+        method = (params.schedule.kind, params.passivity.method)
+        if self._method is not None and method[1] != self._method[1]:
+            # a new passivity method starts with fresh observers (no debt or energy carried across)
+            self.gain_port.reset()
+        self._method = method
+
+        if inputs.f_h_raw is None:
+            f_h, accepted = self.ft.output, False
+        else:
+            f_h, accepted = self.ft.update(inputs.f_h_raw, params.ft, dt)
+        v_m = np.asarray(inputs.v_m, dtype=np.float64)
+        if v_m.shape != (self.n_dof,) or not np.all(np.isfinite(v_m)):
+            v_m = np.zeros(self.n_dof)  # the node rejects these first; never integrate garbage
+
+        f_e = np.asarray(inputs.f_e_received, dtype=np.float64) * inputs.slave_fade
+        alpha_target, dalpha_dfe = evaluate_alpha(params.schedule, f_e)
+        if self.ticks == 0:
+            alpha = alpha_target
+        else:
+            step_max = params.alpha_rate_max_per_s * dt
+            alpha = self.alpha + np.clip(alpha_target - self.alpha, -step_max, step_max)
+        alpha_dot = (alpha - self.alpha) / dt if self.ticks > 0 else np.zeros(self.n_dof)
+        self.alpha = alpha
+
+        self.channel.receive(inputs.e_in_slave_received)
+        f_c = np.asarray(inputs.f_c_received, dtype=np.float64) * inputs.slave_fade
+        f_m, beta = master_channel_step(
+            self.channel,
+            f_c_received=f_c,
+            v_m=v_m,
+            c2=params.c2,
+            tdpa=params.channel_tdpa,
+            beta_max_Ns_m=params.beta_max_Ns_m,
+            v_floor_m_s=params.v_floor_m_s,
+            dt=dt,
+        )
+        gp = gain_port_step(
+            params.passivity, self.gain_port, f_h=f_h, v_m=v_m, f_m=f_m, alpha=alpha, alpha_dot=alpha_dot, dt=dt
+        )
+        u = alpha * f_h - f_m - gp.gamma * v_m
+        u = u * min(max(inputs.fade, 0.0), 1.0)
+        du_max = params.force_rate_limit_N_s * dt
+        u = np.clip(u, self.u_prev - du_max, self.u_prev + du_max)
+        u = np.clip(u, -params.force_limit_N, params.force_limit_N)
+        self.u_prev = u
+        self.x_m = self.x_m + v_m * dt
+        self.ticks += 1
+        return MasterStep(
+            force_command=u,
+            f_h=f_h,
+            f_h_accepted=accepted,
+            alpha=alpha,
+            alpha_dot=alpha_dot,
+            dalpha_dfe=dalpha_dfe,
+            gamma=gp.gamma,
+            p_obs=gp.p_obs,
+            e_obs_gain=gp.e_obs_J,
+            gain_debt=gp.debt_J,
+            beta=beta,
+            w_m=self.channel.observer(),
+            f_m=f_m,
+            x_m=self.x_m,
+            v_m=v_m,
+            e_in=self.channel.e_in,
+            e_out=self.channel.e_out,
+            pc_active=gp.active,
+        )

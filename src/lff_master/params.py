@@ -1,0 +1,129 @@
+"""Parameters of the master-side nodes (``master_controller``, ``master_device_sim``): ROS-free specs
+and the builders that turn a flat ``{ros_name: value}`` dict into the core's parameter dataclasses."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+from lff_channel.paramspec import ParamSpec
+
+from .core.controller import MasterParams
+from .core.device_sim import FTSensorParams, HapticDeviceParams, OperatorParams, Trajectory, paper_trajectory
+from .core.ft_conditioning import FTConditioningParams
+from .core.gain_schedule import SCHEDULES, GainScheduleParams
+from .core.passivity import PASSIVITY_METHODS, PassivityParams
+
+__all__ = [
+    "MASTER_CONTROLLER_PARAMS",
+    "MASTER_DEVICE_SIM_PARAMS",
+    "master_params_from_values",
+    "device_models_from_values",
+    "trajectory_from_values",
+]
+
+COMMON = [
+    ParamSpec("n_dof", 1, "Degrees of freedom handled (1: the paper's x axis; 6: force and torque)", "", 1, 6, read_only=True),
+    ParamSpec("rate_hz", 1000.0, "Control tick rate", "Hz", 100.0, 5000.0, read_only=True),
+]
+
+MASTER_CONTROLLER_PARAMS: list[ParamSpec] = COMMON + [
+    ParamSpec("gain.schedule", "logistic", "Local force feedback gain schedule alpha(F_e) (Fig. 8, eq. 3)", choices=SCHEDULES),
+    ParamSpec("gain.alpha_max", 1.4, "Maximum local force feedback gain alpha_max (constant schedule: alpha)", "1", 0.0, 10.0),
+    ParamSpec("gain.k", 1.0, "Logistic steepness k (eq. 3)", "1/N", 1e-3, 100.0),
+    ParamSpec("gain.f_e0", 10.0, "Logistic midpoint F_e0 (eq. 3)", "N", 0.0, 500.0),
+    ParamSpec("gain.f_e_max", 30.0, "Linear schedule: |F_e| at which alpha reaches 0 (Fig. 8 left)", "N", 1e-3, 1000.0),
+    ParamSpec("gain.on_norm", False, "Schedule all axes on the norm of the translational force instead of per axis"),
+    ParamSpec("gain.alpha_rate_max", 500.0, "Bound of |d alpha/dt|: parameter steps become ramps the PC sees", "1/s", 1e-3, 1e6),
+    ParamSpec("passivity.method", "tdpa", "Gain-port passivity controller (none, full eq. 5, model_based eq. 9, tdpa eq. 10-11)", choices=PASSIVITY_METHODS),
+    ParamSpec("passivity.model_mass", 4.0, "Device inertia M assumed by the model-based PC (eq. 9)", "kg", 1e-3, 1000.0),
+    ParamSpec("passivity.model_damping", 2.0, "Device viscous damping B assumed by the model-based PC (eq. 9)", "N s/m", 0.0, 1000.0),
+    ParamSpec("passivity.v_floor", 1e-4, "Velocity floor guarding 1/V^2", "m/s", 1e-6, 1.0),
+    ParamSpec("passivity.gamma_max", 1e4, "Cap of the injected damping gamma", "N s/m", 0.0, 1e5),
+    ParamSpec("passivity.gamma_release", 0.0, "Passive force filter: release time constant of gamma (0 = off)", "s", 0.0, 1.0),
+    ParamSpec("bilateral.c2", 1.0, "Environmental force feedback gain C2 (eq. 2)", "1", 0.0, 10.0),
+    ParamSpec("bilateral.channel_tdpa", True, "Master-side channel TDPA passivity controller on"),
+    ParamSpec("bilateral.beta_max", 1000.0, "Cap of the channel PC damping beta", "N s/m", 0.0, 1e5),
+    ParamSpec("ft.lowpass_hz", 0.0, "F/T first-order low-pass cutoff (0 = off)", "Hz", 0.0, 500.0),
+    ParamSpec("ft.deadband", 0.0, "F/T soft deadband", "N", 0.0, 20.0),
+    ParamSpec("ft.saturation", 100.0, "F/T saturation per axis", "N", 1e-3, 1000.0),
+    ParamSpec("ft.max_abs", 1000.0, "F/T samples beyond this magnitude are rejected as absurd", "N", 1e-3, 1e5),
+    ParamSpec("limits.force", 60.0, "Bound of the device force command per axis", "N", 1e-3, 1000.0),
+    ParamSpec("limits.force_rate", 20000.0, "Bound of the force command rate", "N/s", 1e-3, 1e7),
+]
+
+MASTER_DEVICE_SIM_PARAMS: list[ParamSpec] = COMMON + [
+    ParamSpec("device.mass", 4.0, "Simulated device inertia M (eq. 6)", "kg", 1e-3, 1000.0),
+    ParamSpec("device.damping", 2.0, "Simulated device viscous damping B (eq. 6)", "N s/m", 0.0, 1000.0),
+    ParamSpec("device.coulomb", 2.0, "Simulated device Coulomb friction mu |F_N| (eq. 6)", "N", 0.0, 100.0),
+    ParamSpec("device.coulomb_v_smooth", 0.005, "tanh smoothing velocity of the Coulomb friction", "m/s", 1e-6, 1.0),
+    ParamSpec("operator.hand_mass", 0.5, "Operator hand mass on the handle", "kg", 0.0, 10.0),
+    ParamSpec("operator.kp", 300.0, "Operator stiffness toward the desired trajectory", "N/m", 0.0, 1e4),
+    ParamSpec("operator.kd", 3.0, "Operator damping toward the desired trajectory", "N s/m", 0.0, 1e3),
+    ParamSpec("sensor.noise_std", 0.0, "Handle F/T sensor white noise standard deviation", "N", 0.0, 10.0),
+    ParamSpec("sensor.bias", 0.0, "Handle F/T sensor bias on x", "N", -50.0, 50.0),
+    ParamSpec("sensor.seed", 1, "Sensor noise seed", "", 0, 2**31 - 1, read_only=True),
+    ParamSpec("trajectory.free_amplitude", 0.12, "Stroke of the free-motion cycles", "m", 0.0, 1.0, read_only=True),
+    ParamSpec("trajectory.push_amplitude", 0.3, "Peak of the slow pushes (past the wall)", "m", 0.0, 1.0, read_only=True),
+    ParamSpec("trajectory.push_frequency", 0.2, "Frequency of the slow pushes", "Hz", 0.01, 5.0, read_only=True),
+    ParamSpec("trajectory.pushes", 2, "Number of slow pushes", "", 0, 20, read_only=True),
+]
+
+
+def master_params_from_values(v: Mapping[str, Any]) -> MasterParams:
+    """Build the controller's snapshot from resolved ``master_controller`` parameter values."""
+    return MasterParams(
+        schedule=GainScheduleParams(
+            kind=v["gain.schedule"],
+            alpha_max=float(v["gain.alpha_max"]),
+            k_per_N=float(v["gain.k"]),
+            f_e0_N=float(v["gain.f_e0"]),
+            f_e_max_N=float(v["gain.f_e_max"]),
+            on_norm=bool(v["gain.on_norm"]),
+        ),
+        passivity=PassivityParams(
+            method=v["passivity.method"],
+            model_mass_kg=float(v["passivity.model_mass"]),
+            model_damping_Ns_m=float(v["passivity.model_damping"]),
+            v_floor_m_s=float(v["passivity.v_floor"]),
+            gamma_max_Ns_m=float(v["passivity.gamma_max"]),
+            gamma_release_s=float(v["passivity.gamma_release"]),
+        ),
+        ft=FTConditioningParams(
+            lowpass_hz=float(v["ft.lowpass_hz"]),
+            deadband_N=float(v["ft.deadband"]),
+            saturation_N=float(v["ft.saturation"]),
+            max_abs_N=float(v["ft.max_abs"]),
+        ),
+        c2=float(v["bilateral.c2"]),
+        channel_tdpa=bool(v["bilateral.channel_tdpa"]),
+        beta_max_Ns_m=float(v["bilateral.beta_max"]),
+        v_floor_m_s=float(v["passivity.v_floor"]),
+        alpha_rate_max_per_s=float(v["gain.alpha_rate_max"]),
+        force_limit_N=float(v["limits.force"]),
+        force_rate_limit_N_s=float(v["limits.force_rate"]),
+    )
+
+
+def device_models_from_values(v: Mapping[str, Any]) -> tuple[HapticDeviceParams, OperatorParams, FTSensorParams]:
+    return (
+        HapticDeviceParams(
+            mass_kg=float(v["device.mass"]),
+            damping_Ns_m=float(v["device.damping"]),
+            coulomb_N=float(v["device.coulomb"]),
+            coulomb_v_smooth_m_s=float(v["device.coulomb_v_smooth"]),
+        ),
+        OperatorParams(
+            hand_mass_kg=float(v["operator.hand_mass"]), kp_N_m=float(v["operator.kp"]), kd_Ns_m=float(v["operator.kd"])
+        ),
+        FTSensorParams(noise_std_N=float(v["sensor.noise_std"]), bias_N=float(v["sensor.bias"]), seed=int(v["sensor.seed"])),
+    )
+
+
+def trajectory_from_values(v: Mapping[str, Any]) -> Trajectory:
+    return paper_trajectory(
+        free_amplitude_m=float(v["trajectory.free_amplitude"]),
+        push_amplitude_m=float(v["trajectory.push_amplitude"]),
+        push_frequency_hz=float(v["trajectory.push_frequency"]),
+        pushes=int(v["trajectory.pushes"]),
+    )

@@ -1,0 +1,158 @@
+"""ROS-free slave side: P-Fc slave controller with the slave side of the channel TDPA, and the virtual
+slave (a mass) and virtual environment (a wall) of the bundled simulation (paper Sec. 2.2: a 2 kg
+virtual mass against a 1200 N/m virtual wall).
+
+Slave controller: F_c = K_p (x_cmd - x_s) + K_d (v_cmd - v_s), with x_cmd, v_cmd the delayed master
+position and velocity. Channel TDPA, slave side: the energy the slave port puts out (F_c V_s > 0) may
+never exceed the master's input energy received, E_in^M(t - T_f), plus a small initial budget E0 (a
+strict PC would deadlock from rest: no slave motion, no master input energy). The PC limits the force
+to what the budget allows this tick, which is the same as moving the position reference toward the
+slave (an admittance-type PC): the slave drifts toward x_cmd only as far as the budget allows, so
+position drift is compensated inside the budget.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from lff_channel.tdpn import PortEnergyCounter
+
+__all__ = [
+    "SlaveParamError",
+    "SlaveControllerParams",
+    "SlaveController",
+    "SlaveStep",
+    "VirtualSlaveParams",
+    "VirtualWallParams",
+    "VirtualSlave",
+    "wall_force",
+]
+
+FloatArray = NDArray[np.float64]
+
+
+class SlaveParamError(ValueError):
+    """Slave parameters out of range."""
+
+
+def _require(ok: bool, message: str) -> None:
+    if not ok:
+        raise SlaveParamError(message)
+
+
+@dataclass(frozen=True)
+class SlaveControllerParams:
+    """kp_N_m: position gain K_p [N/m]; kd_Ns_m: velocity gain K_d [N s/m]; tdpa: slave-side channel
+    PC on; e0_J: initial energy budget [J]; force_limit_N: bound of |F_c| [N]."""
+
+    kp_N_m: float = 2500.0
+    kd_Ns_m: float = 40.0
+    tdpa: bool = True
+    e0_J: float = 0.05
+    force_limit_N: float = 200.0
+
+    def __post_init__(self) -> None:
+        for name in ("kp_N_m", "kd_Ns_m", "e0_J"):
+            value = getattr(self, name)
+            _require(bool(np.isfinite(value)) and value >= 0.0, f"{name} must be finite and >= 0, got {value}")
+        _require(self.force_limit_N > 0.0, f"force_limit_N must be > 0, got {self.force_limit_N}")
+
+
+@dataclass(frozen=True)
+class SlaveStep:
+    f_c: FloatArray  # coupling force applied to the slave [N]
+    w_s: FloatArray  # slave-side observer E_in^M(received) + E0 - E_out^S [J]
+    limited: NDArray[np.bool_]  # the PC reduced the force this tick
+    x_ref: FloatArray  # position reference equivalent to the applied force [m]
+
+
+@dataclass
+class SlaveController:
+    n_dof: int
+    energy: PortEnergyCounter = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.energy = PortEnergyCounter(self.n_dof)
+
+    def reset(self) -> None:
+        self.energy.reset()
+
+    def step(
+        self,
+        params: SlaveControllerParams,
+        *,
+        x_cmd: FloatArray,
+        v_cmd: FloatArray,
+        x_s: FloatArray,
+        v_s: FloatArray,
+        dt: float,
+    ) -> SlaveStep:
+        f_c = params.kp_N_m * (x_cmd - x_s) + params.kd_Ns_m * (v_cmd - v_s)
+        f_c = np.clip(f_c, -params.force_limit_N, params.force_limit_N)
+        limited = np.zeros(self.n_dof, dtype=bool)
+        if params.tdpa:
+            budget = np.maximum(self.energy.observer() + params.e0_J, 0.0)
+            out_J = f_c * v_s * dt
+            limited = out_J > budget
+            safe_v = np.where(limited, v_s, 1.0)  # limited implies v_s != 0
+            f_c = np.where(limited, budget / (safe_v * dt), f_c)
+        # power into the channel at the slave port: -F_c V_s
+        self.energy.account(-f_c * v_s, dt)
+        kp = params.kp_N_m if params.kp_N_m > 0.0 else 1.0
+        x_ref = x_s + (f_c - params.kd_Ns_m * (v_cmd - v_s)) / kp
+        return SlaveStep(f_c=f_c, w_s=self.energy.observer() + params.e0_J, limited=limited, x_ref=x_ref)
+
+
+@dataclass(frozen=True)
+class VirtualSlaveParams:
+    mass_kg: float = 2.0
+    damping_Ns_m: float = 0.0
+
+    def __post_init__(self) -> None:
+        _require(self.mass_kg > 0.0, f"slave mass must be > 0, got {self.mass_kg}")
+        _require(self.damping_Ns_m >= 0.0, f"slave damping must be >= 0, got {self.damping_Ns_m}")
+
+
+@dataclass(frozen=True)
+class VirtualWallParams:
+    """A unilateral spring-damper wall along +x at ``position_m`` (only pushes, never pulls)."""
+
+    position_m: float = 0.2
+    stiffness_N_m: float = 1200.0
+    damping_Ns_m: float = 0.0
+    enabled: bool = True
+
+    def __post_init__(self) -> None:
+        _require(self.stiffness_N_m >= 0.0, f"wall stiffness must be >= 0, got {self.stiffness_N_m}")
+        _require(self.damping_Ns_m >= 0.0, f"wall damping must be >= 0, got {self.damping_Ns_m}")
+
+
+def wall_force(params: VirtualWallParams, x_s: FloatArray, v_s: FloatArray) -> FloatArray:
+    """Force the slave applies to the wall, F_e >= 0 on axis 0 (+ when pushing into the wall)."""
+    f_e = np.zeros_like(x_s)
+    if params.enabled:
+        pen = x_s[..., 0] - params.position_m
+        f = params.stiffness_N_m * pen + params.damping_Ns_m * v_s[..., 0]
+        f_e[..., 0] = np.where(pen > 0.0, np.maximum(f, 0.0), 0.0)
+    return f_e
+
+
+@dataclass
+class VirtualSlave:
+    """Virtual slave mass: M_s dV_s/dt = F_c - F_e - b_s V_s (semi-implicit Euler)."""
+
+    n_dof: int
+    x: FloatArray = field(init=False)
+    v: FloatArray = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.x = np.zeros(self.n_dof)
+        self.v = np.zeros(self.n_dof)
+
+    def step(self, params: VirtualSlaveParams, f_c: FloatArray, f_e: FloatArray, dt: float) -> None:
+        a = (f_c - f_e - params.damping_Ns_m * self.v) / params.mass_kg
+        self.v = self.v + a * dt
+        self.x = self.x + self.v * dt
