@@ -87,7 +87,10 @@ class MasterParams:
 class MasterInputs:
     """One tick's inputs: the newest handle F/T sample (None: no new sample, hold), the device velocity,
     the newest slave data received (coupling force F_c, environment force F_e, slave E_in), and the
-    fade factor of the safety supervisor (1: normal, 0: command faded out)."""
+    outputs of the safety supervisor: ``fade`` scales the whole command (1: normal, 0: faded out),
+    ``slave_fade`` scales the received slave forces (fades F_e and F_c out when slave data is stale),
+    ``alpha_scale`` scales the gain target (0 in the safe fallback: no local force feedback; the rate
+    limit turns it into a ramp) and ``extra_damping_Ns_m`` adds a passive damping (fallback)."""
 
     f_h_raw: FloatArray | None
     v_m: FloatArray
@@ -96,6 +99,8 @@ class MasterInputs:
     e_in_slave_received: FloatArray
     fade: float = 1.0
     slave_fade: float = 1.0
+    alpha_scale: float = 1.0
+    extra_damping_Ns_m: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -165,6 +170,7 @@ class MasterController:
 
         f_e = np.asarray(inputs.f_e_received, dtype=np.float64) * inputs.slave_fade
         alpha_target, dalpha_dfe = evaluate_alpha(params.schedule, f_e)
+        alpha_target = alpha_target * min(max(inputs.alpha_scale, 0.0), 1.0)
         if self.ticks == 0:
             alpha = alpha_target
         else:
@@ -188,7 +194,7 @@ class MasterController:
         gp = gain_port_step(
             params.passivity, self.gain_port, f_h=f_h, v_m=v_m, f_m=f_m, alpha=alpha, alpha_dot=alpha_dot, dt=dt
         )
-        u = alpha * f_h - f_m - gp.gamma * v_m
+        u = alpha * f_h - f_m - (gp.gamma + max(inputs.extra_damping_Ns_m, 0.0)) * v_m
         u = u * min(max(inputs.fade, 0.0), 1.0)
         du_max = params.force_rate_limit_N_s * dt
         u = np.clip(u, self.u_prev - du_max, self.u_prev + du_max)
