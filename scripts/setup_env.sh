@@ -25,6 +25,14 @@ ROS_SETUP="${ROS_SETUP:-/opt/ros/jazzy/setup.bash}"
 JOBS="${JOBS:-$(nproc 2>/dev/null || echo 2)}"
 
 T0=$SECONDS
+
+# One setup at a time per tree (several people and CI may share it).
+mkdir -p "$BUILD_DIR"
+exec 9>"$BUILD_DIR/.setup.lock"
+if command -v flock >/dev/null && ! flock -n 9; then
+  echo "[setup] waiting for another setup in this tree to finish ..."
+  flock 9
+fi
 log() { printf '[setup %3ds] %s\n' "$((SECONDS - T0))" "$*"; }
 die() { printf '[setup] ERROR: %s\n' "$*" >&2; exit 1; }
 
