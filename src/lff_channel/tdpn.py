@@ -40,7 +40,7 @@ class PortEnergyCounter:
     def receive(self, e_in_remote: FloatArray) -> FloatArray:
         """Take a received remote E_in; keeps the maximum (stale or reordered samples are harmless)."""
         e = np.asarray(e_in_remote, dtype=np.float64)
-        if e.shape == self.e_in_remote.shape and np.all(np.isfinite(e)):
+        if e.shape == self.e_in_remote.shape and np.isfinite(e).all():
             self.e_in_remote = np.maximum(self.e_in_remote, e)
         return self.e_in_remote
 

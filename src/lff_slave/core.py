@@ -91,7 +91,7 @@ class SlaveController:
         dt: float,
     ) -> SlaveStep:
         f_c = params.kp_N_m * (x_cmd - x_s) + params.kd_Ns_m * (v_cmd - v_s)
-        f_c = np.clip(f_c, -params.force_limit_N, params.force_limit_N)
+        f_c = np.minimum(np.maximum(f_c, -params.force_limit_N), params.force_limit_N)
         limited = np.zeros(self.n_dof, dtype=bool)
         if params.tdpa:
             budget = np.maximum(self.energy.observer() + params.e0_J, 0.0)

@@ -40,7 +40,7 @@ def master_channel_step(
         out_step = np.maximum(-f_m * v_m, 0.0) * dt
         w_next = counter.observer() - out_step
         v2 = np.maximum(v_m * v_m, v_floor_m_s**2)
-        beta = np.clip(np.where(w_next < 0.0, -w_next / (v2 * dt), 0.0), 0.0, beta_max_Ns_m)
+        beta = np.minimum(np.maximum(np.where(w_next < 0.0, -w_next / (v2 * dt), 0.0), 0.0), beta_max_Ns_m)
         f_m = f_m + beta * v_m
     counter.account(f_m * v_m, dt)
     return f_m, beta

@@ -165,7 +165,7 @@ class MasterController:
         else:
             f_h, accepted = self.ft.update(inputs.f_h_raw, params.ft, dt)
         v_m = np.asarray(inputs.v_m, dtype=np.float64)
-        if v_m.shape != (self.n_dof,) or not np.all(np.isfinite(v_m)):
+        if v_m.shape != (self.n_dof,) or not np.isfinite(v_m).all():
             v_m = np.zeros(self.n_dof)  # the node rejects these first; never integrate garbage
 
         f_e = np.asarray(inputs.f_e_received, dtype=np.float64) * inputs.slave_fade
@@ -175,7 +175,7 @@ class MasterController:
             alpha = alpha_target
         else:
             step_max = params.alpha_rate_max_per_s * dt
-            alpha = self.alpha + np.clip(alpha_target - self.alpha, -step_max, step_max)
+            alpha = self.alpha + np.minimum(np.maximum(alpha_target - self.alpha, -step_max), step_max)
         alpha_dot = (alpha - self.alpha) / dt if self.ticks > 0 else np.zeros(self.n_dof)
         self.alpha = alpha
 
@@ -197,8 +197,8 @@ class MasterController:
         u = alpha * f_h - f_m - (gp.gamma + max(inputs.extra_damping_Ns_m, 0.0)) * v_m
         u = u * min(max(inputs.fade, 0.0), 1.0)
         du_max = params.force_rate_limit_N_s * dt
-        u = np.clip(u, self.u_prev - du_max, self.u_prev + du_max)
-        u = np.clip(u, -params.force_limit_N, params.force_limit_N)
+        u = np.minimum(np.maximum(u, self.u_prev - du_max), self.u_prev + du_max)
+        u = np.minimum(np.maximum(u, -params.force_limit_N), params.force_limit_N)
         self.u_prev = u
         self.x_m = self.x_m + v_m * dt
         self.ticks += 1

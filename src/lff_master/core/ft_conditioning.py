@@ -71,7 +71,7 @@ class FTConditioner:
 
     @staticmethod
     def is_valid(raw: FloatArray, params: FTConditioningParams) -> bool:
-        return bool(np.all(np.isfinite(raw)) and np.all(np.abs(raw) <= params.max_abs_N))
+        return bool(np.isfinite(raw).all() and (np.abs(raw) <= params.max_abs_N).all())
 
     def update(self, raw: FloatArray, params: FTConditioningParams, dt: float) -> tuple[FloatArray, bool]:
         """Condition one sample; returns (F_h, accepted). Rejected samples leave the state unchanged."""
@@ -89,5 +89,5 @@ class FTConditioner:
         y = self._filtered
         if params.deadband_N > 0.0:
             y = np.sign(y) * np.maximum(np.abs(y) - params.deadband_N, 0.0)
-        self.output = np.clip(y, -params.saturation_N, params.saturation_N)
+        self.output = np.minimum(np.maximum(y, -params.saturation_N), params.saturation_N)
         return self.output, True

@@ -100,10 +100,10 @@ def evaluate_alpha(params: GainScheduleParams, f_e: FloatArray) -> tuple[FloatAr
     mag, dmag = _magnitude(f_e, params.on_norm)
     if kind == "linear":
         ratio = mag / params.f_e_max_N
-        alpha = params.alpha_max * np.clip(1.0 - ratio, 0.0, 1.0)
+        alpha = params.alpha_max * np.minimum(np.maximum(1.0 - ratio, 0.0), 1.0)
         dalpha = np.where(ratio < 1.0, -params.alpha_max / params.f_e_max_N, 0.0) * dmag
         return alpha, dalpha
-    u = np.clip(params.k_per_N * (mag - params.f_e0_N), -_EXP_LIMIT, _EXP_LIMIT)
+    u = np.minimum(np.maximum(params.k_per_N * (mag - params.f_e0_N), -_EXP_LIMIT), _EXP_LIMIT)
     s = 1.0 / (1.0 + np.exp(u))
     alpha = params.alpha_max * s
     dalpha = -params.alpha_max * params.k_per_N * s * (1.0 - s) * dmag

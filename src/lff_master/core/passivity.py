@@ -157,7 +157,7 @@ def gain_port_step(
     if params.gamma_release_s > 0.0:
         decay = np.exp(-dt / params.gamma_release_s)
         gamma_req = np.maximum(gamma_req, state.gamma * decay)
-    gamma = np.clip(gamma_req, 0.0, params.gamma_max_Ns_m)
+    gamma = np.minimum(np.maximum(gamma_req, 0.0), params.gamma_max_Ns_m)
     step_J = (p_obs + gamma * v2) * dt
     if method == "tdpa":
         state.debt_J = np.maximum(0.0, state.debt_J - step_J)
