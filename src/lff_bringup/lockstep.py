@@ -64,6 +64,8 @@ def run_lockstep(
     """Run one configuration ({node: resolved parameter values}) and compute its metrics."""
     mv, dv, cv, sv = (dict(values[n]) for n in ("master_controller", "master_device_sim", "channel", "slave"))
     n = int(mv["n_dof"])
+    if int(dv["n_dof"]) != n or int(sv["n_dof"]) != n:
+        raise ValueError(f"n_dof must agree across nodes: master {n}, device sim {dv['n_dof']}, slave {sv['n_dof']}")
     dt = 1.0 / float(mv["rate_hz"])
     mparams = master_params_from_values(mv)
     device_p, operator_p, sensor_p = device_models_from_values(dv)
