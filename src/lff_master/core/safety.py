@@ -1,0 +1,358 @@
+"""ROS-free safety layer of the master controller and the slave nodes (issue 6).
+
+Three parts, all driven by explicit time arguments so they can be tested with a simulated clock:
+
+- :class:`InputValidator`: one per subscribed stream. A sample is rejected (counted, reason kept, the last
+  good value held by the caller) when a value is NaN/Inf, beyond a magnitude limit, of the wrong size,
+  stamped in the wrong ``frame_id``, stamped earlier than the previous accepted sample, or older than
+  ``max_age_s`` (also when it claims to come from more than ``max_age_s`` in the future: clock skew).
+- :class:`Watchdog`: time of the last *accepted* sample on the steady clock (``time.monotonic``); a stream
+  of rejected samples is as silent as no stream.
+- :class:`SafetySupervisor`: the state machine ``waiting -> ready -> active -> fault / estop`` and the
+  continuous outputs the core's ``MasterInputs`` takes:
+
+  ========== ===================================================================================
+  fade        scales the whole actuator command. Local inputs (F/T, device twist) silent beyond
+              ``input_timeout_s`` -> ramps to 0 within ``fade_time_s`` (<= 50 ms); e-stop -> ramps
+              to 0 within ``estop_fade_time_s`` (10 ms) and stays there until :meth:`reset`; data
+              back -> ramps to 1 over ``reengage_time_s``.
+  slave_fade  scales the received slave forces. Remote data silent beyond ``remote_timeout_s`` ->
+              ramps to 0 within ``fade_time_s``; back -> ramps to 1 over ``reengage_time_s``.
+  alpha_scale = slave_fade: no local force feedback while the slave link is down (safe fallback).
+  extra_damping = fallback_damping (1 - slave_fade) [N s/m]: a purely dissipative damping in fallback.
+  ========== ===================================================================================
+
+States: ``waiting`` (a required local input never arrived), ``ready`` (local inputs good, remote data not
+yet seen: the device renders the safe fallback), ``active`` (everything fresh), ``fault`` (an input went
+silent after having been seen; recovers by itself with the re-engagement ramp), ``estop`` (latched until
+:meth:`SafetySupervisor.reset`). Every state change is returned once as a :class:`Transition` so the node
+logs it once, not per tick.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = [
+    "SafetyConfigError",
+    "SafetyParams",
+    "InputValidator",
+    "Watchdog",
+    "Ramp",
+    "Transition",
+    "SafetyOutput",
+    "SafetySupervisor",
+    "STATES",
+    "WAITING",
+    "READY",
+    "ACTIVE",
+    "FAULT",
+    "ESTOP",
+]
+
+FloatArray = NDArray[np.float64]
+
+WAITING, READY, ACTIVE, FAULT, ESTOP = "waiting", "ready", "active", "fault", "estop"
+STATES: tuple[str, ...] = (WAITING, READY, ACTIVE, FAULT, ESTOP)
+
+# Upper bound of any fade-out the issue allows (a faded command must reach zero within 50 ms).
+MAX_FADE_TIME_S = 0.05
+
+
+class SafetyConfigError(ValueError):
+    """Safety parameters out of range or inconsistent."""
+
+
+@dataclass(frozen=True)
+class SafetyParams:
+    """Watchdog and fade parameters (times in seconds, steady clock).
+
+    input_timeout_s: local input (F/T, twist, robot data) silence that starts the fade-out.
+    remote_timeout_s: remote data (delayed slave / master data) silence that starts the fallback.
+    fade_time_s: duration of a full fade-out 1 -> 0 (<= 50 ms).
+    estop_fade_time_s: duration of the e-stop fade-out (<= fade_time_s).
+    reengage_time_s: duration of a full ramp 0 -> 1 when data is back or after a reset.
+    fallback_damping_Ns_m: damping added while the remote link is down [N s/m].
+    """
+
+    input_timeout_s: float = 0.02
+    remote_timeout_s: float = 0.1
+    fade_time_s: float = 0.05
+    estop_fade_time_s: float = 0.01
+    reengage_time_s: float = 0.5
+    fallback_damping_Ns_m: float = 20.0
+
+    def __post_init__(self) -> None:
+        for name in ("input_timeout_s", "remote_timeout_s", "fade_time_s", "estop_fade_time_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise SafetyConfigError(f"{name} must be finite and > 0, got {value}")
+        for name in ("reengage_time_s", "fallback_damping_Ns_m"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise SafetyConfigError(f"{name} must be finite and >= 0, got {value}")
+        if self.fade_time_s > MAX_FADE_TIME_S:
+            raise SafetyConfigError(f"fade_time_s must be <= {MAX_FADE_TIME_S} s, got {self.fade_time_s}")
+        if self.estop_fade_time_s > self.fade_time_s:
+            raise SafetyConfigError(
+                f"estop_fade_time_s ({self.estop_fade_time_s} s) must not exceed fade_time_s ({self.fade_time_s} s):"
+                " an e-stop fades at least as fast as a watchdog"
+            )
+
+
+@dataclass
+class InputValidator:
+    """Validation of one input stream. The caller holds the last good value when :meth:`check` is False.
+
+    limit: bound of |value| per component (inf: no bound); max_age_s: bound of |now - stamp| (0: off);
+    frame_id: expected ``header.frame_id`` ("" accepts any); size: expected number of components.
+    """
+
+    name: str
+    size: int
+    limit: float = math.inf
+    max_age_s: float = 0.0
+    frame_id: str = ""
+    accepted: int = 0
+    rejected: int = 0
+    reasons: Counter = field(default_factory=Counter)
+    last_reason: str = ""
+    last_stamp_s: float = -math.inf
+
+    def configure(self, *, limit: float | None = None, max_age_s: float | None = None, frame_id: str | None = None) -> None:
+        if limit is not None:
+            self.limit = float(limit)
+        if max_age_s is not None:
+            self.max_age_s = float(max_age_s)
+        if frame_id is not None:
+            self.frame_id = frame_id
+
+    def _reject(self, kind: str, reason: str) -> bool:
+        self.rejected += 1
+        self.reasons[kind] += 1
+        self.last_reason = f"{self.name}: {reason}"
+        return False
+
+    def check(
+        self,
+        values: FloatArray | Sequence[float],
+        *,
+        stamp_s: float | None = None,
+        frame_id: str | None = None,
+        now_s: float | None = None,
+    ) -> bool:
+        """True if the sample is acceptable. ``stamp_s``/``frame_id`` are None for unstamped messages
+        (``Twist``); ``now_s`` is the receiver's clock in the stamp's time base (ROS time)."""
+        v = np.asarray(values, dtype=np.float64)
+        if v.shape != (self.size,):
+            return self._reject("size", f"expected {self.size} components, got shape {v.shape}")
+        if not np.all(np.isfinite(v)):
+            return self._reject("non_finite", "non-finite value (NaN/Inf)")
+        peak = float(np.max(np.abs(v))) if self.size else 0.0
+        if peak > self.limit:
+            return self._reject("limit", f"|value| {peak:.6g} beyond the limit {self.limit:.6g}")
+        if frame_id is not None and self.frame_id and frame_id != self.frame_id:
+            return self._reject("frame", f"frame_id {frame_id!r}, expected {self.frame_id!r}")
+        if stamp_s is not None:
+            if not math.isfinite(stamp_s):
+                return self._reject("stamp", "non-finite stamp")
+            if stamp_s < self.last_stamp_s:
+                back_ms = (self.last_stamp_s - stamp_s) * 1e3
+                return self._reject("backwards", f"stamp went backwards by {back_ms:.3f} ms")
+            if self.max_age_s > 0.0 and now_s is not None:
+                age = now_s - stamp_s
+                if age > self.max_age_s:
+                    return self._reject("old", f"stamp {age * 1e3:.1f} ms old (max_age {self.max_age_s * 1e3:.1f} ms)")
+                if -age > self.max_age_s:
+                    return self._reject("future", f"stamp {-age * 1e3:.1f} ms in the future (clock skew?)")
+            self.last_stamp_s = stamp_s
+        self.accepted += 1
+        return True
+
+
+@dataclass
+class Watchdog:
+    """Steady-clock time of the last accepted sample of one stream."""
+
+    name: str
+    last_s: float | None = None
+
+    def feed(self, now_s: float) -> None:
+        self.last_s = now_s
+
+    @property
+    def seen(self) -> bool:
+        return self.last_s is not None
+
+    def silent_for(self, now_s: float) -> float:
+        return math.inf if self.last_s is None else max(0.0, now_s - self.last_s)
+
+    def expired(self, now_s: float, timeout_s: float) -> bool:
+        return self.silent_for(now_s) > timeout_s
+
+
+@dataclass
+class Ramp:
+    """A value in [0, 1] moving linearly toward a target: a full 1 -> 0 swing takes ``down_s``, a full
+    0 -> 1 swing ``up_s`` (0: immediate). Time steps are the real elapsed time, so a late tick does not
+    stretch a fade."""
+
+    value: float = 0.0
+
+    def step(self, target: float, dt: float, *, down_s: float, up_s: float) -> float:
+        target = min(max(target, 0.0), 1.0)
+        if target < self.value:
+            self.value = target if down_s <= 0.0 else max(target, self.value - dt / down_s)
+        elif target > self.value:
+            self.value = target if up_s <= 0.0 else min(target, self.value + dt / up_s)
+        return self.value
+
+
+@dataclass(frozen=True)
+class Transition:
+    previous: str
+    state: str
+    reason: str
+
+
+@dataclass(frozen=True)
+class SafetyOutput:
+    state: str
+    reason: str
+    fade: float
+    slave_fade: float
+    alpha_scale: float
+    extra_damping_Ns_m: float
+    transition: Transition | None = None
+
+
+@dataclass
+class SafetySupervisor:
+    """State machine and fades from the watchdogs of ``local`` and ``remote`` inputs and the e-stop.
+
+    local: names of the local inputs (all required before anything but ``waiting``); remote: names of the
+    remote inputs (the delayed data of the other side). Call :meth:`feed` for every accepted sample and
+    :meth:`update` once per control tick with the steady time.
+    """
+
+    local: tuple[str, ...]
+    remote: tuple[str, ...]
+    params: SafetyParams = field(default_factory=SafetyParams)
+    remote_label: str = "remote data"
+    state: str = WAITING
+    reason: str = ""
+    estopped: bool = False
+    estop_reason: str = ""
+    transitions: int = 0
+    _watchdogs: dict[str, Watchdog] = field(init=False)
+    _fade: Ramp = field(init=False)
+    _slave_fade: Ramp = field(init=False)
+    _last_update_s: float | None = None
+
+    def __post_init__(self) -> None:
+        self._watchdogs = {name: Watchdog(name) for name in (*self.local, *self.remote)}
+        self._fade = Ramp(0.0)
+        self._slave_fade = Ramp(0.0)
+        self.reason = self._waiting_reason(self.local) if self.local else ""
+
+    # ------------------------------------------------------------------ inputs
+    def feed(self, name: str, now_s: float) -> None:
+        self._watchdogs[name].feed(now_s)
+
+    def watchdog(self, name: str) -> Watchdog:
+        return self._watchdogs[name]
+
+    def estop(self, reason: str) -> bool:
+        """Latch the e-stop; returns True if it was not latched before."""
+        first = not self.estopped
+        if first:
+            self.estopped = True
+            self.estop_reason = reason
+        return first
+
+    def reset(self) -> tuple[bool, str]:
+        """Release the e-stop latch; the command ramps back over ``reengage_time_s``."""
+        if not self.estopped:
+            return True, f"not in estop (state {self.state})"
+        self.estopped = False
+        self.estop_reason = ""
+        return True, "estop released; re-engaging"
+
+    # ------------------------------------------------------------------ per tick
+    @staticmethod
+    def _waiting_reason(names: Sequence[str]) -> str:
+        return "waiting for " + " and ".join(names)
+
+    def _silent(self, names: Sequence[str], now_s: float, timeout_s: float) -> list[str]:
+        return [n for n in names if self._watchdogs[n].expired(now_s, timeout_s)]
+
+    def update(self, now_s: float, params: SafetyParams | None = None) -> SafetyOutput:
+        if params is not None:
+            self.params = params
+        p = self.params
+        dt = 0.0 if self._last_update_s is None else max(0.0, now_s - self._last_update_s)
+        self._last_update_s = now_s
+
+        never_local = [n for n in self.local if not self._watchdogs[n].seen]
+        silent_local = self._silent(self.local, now_s, p.input_timeout_s)
+        never_remote = [n for n in self.remote if not self._watchdogs[n].seen]
+        silent_remote = self._silent(self.remote, now_s, p.remote_timeout_s)
+        remote_ok = not silent_remote
+
+        fade_target, fade_down = 1.0, p.fade_time_s
+        if self.estopped:
+            state, reason = ESTOP, f"estop: {self.estop_reason}"
+            fade_target, fade_down = 0.0, p.estop_fade_time_s
+        elif never_local:
+            state, reason = WAITING, self._waiting_reason(never_local)
+            fade_target = 0.0
+        elif silent_local:
+            worst = max(silent_local, key=lambda n: self._watchdogs[n].silent_for(now_s))
+            state = FAULT
+            reason = (
+                f"{', '.join(silent_local)} silent for {self._watchdogs[worst].silent_for(now_s) * 1e3:.0f} ms "
+                f"(timeout {p.input_timeout_s * 1e3:.0f} ms): command faded out"
+            )
+            fade_target = 0.0
+        elif never_remote:
+            state, reason = READY, f"{self._waiting_reason(never_remote)}: safe fallback (no LFF, damping)"
+        elif not remote_ok:
+            worst = max(silent_remote, key=lambda n: self._watchdogs[n].silent_for(now_s))
+            state = FAULT
+            reason = (
+                f"{self.remote_label} silent for {self._watchdogs[worst].silent_for(now_s) * 1e3:.0f} ms "
+                f"(timeout {p.remote_timeout_s * 1e3:.0f} ms): fallback (no LFF, damping)"
+            )
+        else:
+            state, reason = ACTIVE, ""
+
+        fade = self._fade.step(fade_target, dt, down_s=fade_down, up_s=p.reengage_time_s)
+        slave_target = 1.0 if (remote_ok and not never_remote and not self.estopped) else 0.0
+        slave_fade = self._slave_fade.step(slave_target, dt, down_s=p.fade_time_s, up_s=p.reengage_time_s)
+
+        transition = None
+        # the reason text of a fault carries a growing silence time: only the state and the kind of fault
+        # make a transition, so it is logged once
+        if state != self.state or (state == FAULT and _kind(reason) != _kind(self.reason)):
+            transition = Transition(self.state, state, reason or "all inputs fresh")
+            self.transitions += 1
+        self.state, self.reason = state, reason
+        return SafetyOutput(
+            state=state,
+            reason=reason,
+            fade=fade,
+            slave_fade=slave_fade,
+            alpha_scale=slave_fade,
+            extra_damping_Ns_m=p.fallback_damping_Ns_m * (1.0 - slave_fade),
+            transition=transition,
+        )
+
+
+def _kind(reason: str) -> str:
+    return reason.split(" silent for ")[0]
