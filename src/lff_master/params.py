@@ -13,10 +13,14 @@ from .core.device_sim import FTSensorParams, HapticDeviceParams, OperatorParams,
 from .core.ft_conditioning import FTConditioningParams
 from .core.gain_schedule import SCHEDULES, GainScheduleParams
 from .core.passivity import PASSIVITY_METHODS, PassivityParams
+from .core.safety import MAX_FADE_TIME_S, SafetyParams
 
 __all__ = [
     "MASTER_CONTROLLER_PARAMS",
     "MASTER_DEVICE_SIM_PARAMS",
+    "SAFETY_PARAMS",
+    "DEVICE_SIM_IO_PARAMS",
+    "safety_params_from_values",
     "master_params_from_values",
     "device_models_from_values",
     "trajectory_from_values",
@@ -52,6 +56,26 @@ MASTER_CONTROLLER_PARAMS: list[ParamSpec] = COMMON + [
     ParamSpec("limits.force_rate", 20000.0, "Bound of the force command rate", "N/s", 1e-3, 1e7),
 ]
 
+# Frames, input validation, watchdogs, fades and e-stop of the master controller (issue 6,
+# lff_master.core.safety). Frame ids are read-only: they are what the graph was wired for.
+SAFETY_PARAMS: list[ParamSpec] = [
+    ParamSpec("ft_frame_id", "lff_handle_ft", "Expected header.frame_id of the handle F/T wrench (empty: any)", read_only=True),
+    ParamSpec("command_frame_id", "lff_handle", "header.frame_id of the force command; the device twist is expressed in it too", read_only=True),
+    ParamSpec("frame_id", "lff_master", "header.frame_id of the data sent to the slave and of MasterState", read_only=True),
+    ParamSpec("safety.slave_frame_id", "lff_slave", "Expected header.frame_id of the data received from the slave (empty: any)", read_only=True),
+    ParamSpec("safety.input_timeout_s", 0.02, "F/T or device twist silent beyond this: the force command fades out", "s", 1e-3, 1.0),
+    ParamSpec("safety.slave_timeout_s", 0.1, "Slave data silent beyond this: F_e/F_c fade out, fallback (no LFF, extra damping)", "s", 1e-3, 10.0),
+    ParamSpec("safety.fade_time_s", 0.05, "Duration of a watchdog fade-out of the command (1 -> 0)", "s", 1e-3, MAX_FADE_TIME_S),
+    ParamSpec("safety.estop_fade_time_s", 0.01, "Duration of the e-stop fade-out (<= safety.fade_time_s)", "s", 1e-3, MAX_FADE_TIME_S),
+    ParamSpec("safety.reengage_time_s", 0.5, "Duration of the ramp back (0 -> 1) when data is back or after a reset", "s", 0.0, 10.0),
+    ParamSpec("safety.fallback_damping", 20.0, "Damping added while the slave link is down (safe fallback)", "N s/m", 0.0, 1000.0),
+    ParamSpec("safety.max_age_s", 0.05, "F/T samples stamped older (or newer) than this are rejected (0 = off)", "s", 0.0, 10.0),
+    ParamSpec("safety.slave_max_age_s", 1.0, "Slave samples stamped older (or newer) than this are rejected (0 = off)", "s", 0.0, 10.0),
+    ParamSpec("safety.max_velocity", 5.0, "Device twist samples beyond this magnitude are rejected", "m/s", 1e-3, 100.0),
+    ParamSpec("safety.max_slave_force", 1000.0, "Slave F_e / F_c samples beyond this magnitude are rejected", "N", 1e-3, 1e5),
+]
+MASTER_CONTROLLER_PARAMS += SAFETY_PARAMS
+
 MASTER_DEVICE_SIM_PARAMS: list[ParamSpec] = COMMON + [
     ParamSpec("device.mass", 4.0, "Simulated device inertia M (eq. 6)", "kg", 1e-3, 1000.0),
     ParamSpec("device.damping", 2.0, "Simulated device viscous damping B (eq. 6)", "N s/m", 0.0, 1000.0),
@@ -68,6 +92,17 @@ MASTER_DEVICE_SIM_PARAMS: list[ParamSpec] = COMMON + [
     ParamSpec("trajectory.push_frequency", 0.2, "Frequency of the slow pushes", "Hz", 0.01, 5.0, read_only=True),
     ParamSpec("trajectory.pushes", 2, "Number of slow pushes", "", 0, 20, read_only=True),
 ]
+
+# Topics' frames and the start of the scripted trajectory of the ``master_device_sim`` node.
+DEVICE_SIM_IO_PARAMS: list[ParamSpec] = [
+    ParamSpec("ft_frame_id", "lff_handle_ft", "header.frame_id of the published handle F/T wrench", read_only=True),
+    ParamSpec("command_frame_id", "lff_handle", "Expected header.frame_id of the force command (empty: any)", read_only=True),
+    ParamSpec("trajectory.autostart", True, "Start the trajectory by itself once force commands arrive (else: ~/start)", read_only=True),
+    ParamSpec("trajectory.start_delay", 1.0, "Rest between the first force command (or ~/start) and the trajectory start", "s", 0.0, 60.0, read_only=True),
+    ParamSpec("command_timeout_s", 0.05, "Force command silent beyond this: the simulated amplifier applies zero", "s", 1e-3, 10.0),
+    ParamSpec("command_max_abs", 1e4, "Force commands beyond this magnitude (or non-finite) are rejected", "N", 1e-3, 1e6),
+]
+MASTER_DEVICE_SIM_PARAMS += DEVICE_SIM_IO_PARAMS
 
 
 def master_params_from_values(v: Mapping[str, Any]) -> MasterParams:
@@ -102,6 +137,18 @@ def master_params_from_values(v: Mapping[str, Any]) -> MasterParams:
         alpha_rate_max_per_s=float(v["gain.alpha_rate_max"]),
         force_limit_N=float(v["limits.force"]),
         force_rate_limit_N_s=float(v["limits.force_rate"]),
+    )
+
+
+def safety_params_from_values(v: Mapping[str, Any]) -> SafetyParams:
+    """Watchdog/fade snapshot of the master controller (raises SafetyConfigError when inconsistent)."""
+    return SafetyParams(
+        input_timeout_s=float(v["safety.input_timeout_s"]),
+        remote_timeout_s=float(v["safety.slave_timeout_s"]),
+        fade_time_s=float(v["safety.fade_time_s"]),
+        estop_fade_time_s=float(v["safety.estop_fade_time_s"]),
+        reengage_time_s=float(v["safety.reengage_time_s"]),
+        fallback_damping_Ns_m=float(v["safety.fallback_damping"]),
     )
 
 

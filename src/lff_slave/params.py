@@ -6,10 +6,11 @@ from collections.abc import Mapping
 from typing import Any
 
 from lff_channel.paramspec import ParamSpec
+from lff_master.core.safety import MAX_FADE_TIME_S, SafetyParams
 
 from .core import SlaveControllerParams, VirtualSlaveParams, VirtualWallParams
 
-__all__ = ["SLAVE_PARAMS", "slave_models_from_values"]
+__all__ = ["SLAVE_PARAMS", "SLAVE_SAFETY_PARAMS", "slave_models_from_values", "slave_safety_from_values"]
 
 SLAVE_PARAMS: list[ParamSpec] = [
     ParamSpec("n_dof", 1, "Degrees of freedom handled", "", 1, 6, read_only=True),
@@ -28,6 +29,25 @@ SLAVE_PARAMS: list[ParamSpec] = [
     ParamSpec("wall.damping", 0.0, "Virtual wall damping (sim mode)", "N s/m", 0.0, 1e4),
 ]
 
+# Frames, input validation, watchdogs, fades and e-stop of the slave (issue 6, lff_master.core.safety).
+SLAVE_SAFETY_PARAMS: list[ParamSpec] = [
+    ParamSpec("frame_id", "lff_slave", "header.frame_id of the data sent to the master and of SlaveState", read_only=True),
+    ParamSpec("safety.master_frame_id", "lff_master", "Expected header.frame_id of the data received from the master (empty: any)", read_only=True),
+    ParamSpec("command_frame_id", "lff_slave_tool", "Hardware mode: header.frame_id of the coupling force command to the robot driver", read_only=True),
+    ParamSpec("robot_wrench_frame_id", "lff_slave_ft", "Hardware mode: expected header.frame_id of the robot's measured wrench F_e (empty: any)", read_only=True),
+    ParamSpec("safety.master_timeout_s", 0.1, "Master data silent beyond this: v_cmd fades to 0, x_cmd is held", "s", 1e-3, 10.0),
+    ParamSpec("safety.master_max_age_s", 1.0, "Master samples stamped older (or newer) than this are rejected (0 = off)", "s", 0.0, 10.0),
+    ParamSpec("safety.input_timeout_s", 0.02, "Hardware mode: robot twist or wrench silent beyond this: the command fades out", "s", 1e-3, 1.0),
+    ParamSpec("safety.max_age_s", 0.05, "Hardware mode: robot wrench samples stamped older (or newer) than this are rejected (0 = off)", "s", 0.0, 10.0),
+    ParamSpec("safety.fade_time_s", 0.05, "Duration of a watchdog fade-out (1 -> 0)", "s", 1e-3, MAX_FADE_TIME_S),
+    ParamSpec("safety.estop_fade_time_s", 0.01, "Duration of the e-stop fade-out (<= safety.fade_time_s)", "s", 1e-3, MAX_FADE_TIME_S),
+    ParamSpec("safety.reengage_time_s", 0.5, "Duration of the ramp back (0 -> 1) when data is back or after a reset", "s", 0.0, 10.0),
+    ParamSpec("safety.max_velocity", 5.0, "Twist samples (master or robot) beyond this magnitude are rejected", "m/s", 1e-3, 100.0),
+    ParamSpec("safety.max_force", 1000.0, "Wrench samples (master F_h, robot F_e) beyond this magnitude are rejected", "N", 1e-3, 1e5),
+    ParamSpec("safety.max_position", 10.0, "Master position samples x_cmd beyond this magnitude are rejected", "m", 1e-3, 1e3),
+]
+SLAVE_PARAMS += SLAVE_SAFETY_PARAMS
+
 
 def slave_models_from_values(v: Mapping[str, Any]) -> tuple[SlaveControllerParams, VirtualSlaveParams, VirtualWallParams]:
     return (
@@ -45,4 +65,16 @@ def slave_models_from_values(v: Mapping[str, Any]) -> tuple[SlaveControllerParam
             stiffness_N_m=float(v["wall.stiffness"]),
             damping_Ns_m=float(v["wall.damping"]),
         ),
+    )
+
+
+def slave_safety_from_values(v: Mapping[str, Any]) -> SafetyParams:
+    """Watchdog/fade snapshot of the slave (raises SafetyConfigError when inconsistent)."""
+    return SafetyParams(
+        input_timeout_s=float(v["safety.input_timeout_s"]),
+        remote_timeout_s=float(v["safety.master_timeout_s"]),
+        fade_time_s=float(v["safety.fade_time_s"]),
+        estop_fade_time_s=float(v["safety.estop_fade_time_s"]),
+        reengage_time_s=float(v["safety.reengage_time_s"]),
+        fallback_damping_Ns_m=0.0,
     )
