@@ -1,0 +1,486 @@
+"""The ``channel`` node: a type-agnostic, delay-injecting relay of serialized messages.
+
+Two directions, ``forward`` (master -> slave, T_f) and ``backward`` (slave -> master, T_b), each with its
+own :class:`~lff_channel.delay_line.DelayLine` and list of (input, output) topic pairs. Subscriptions are
+``raw=True``: the CDR bytes are queued and published unchanged, so headers (stamps, frame ids) survive and
+no message class has to be known when this file is written. Each input topic's type is discovered from the
+ROS graph (or given in ``<direction>.types``) and its class imported dynamically, only because rclpy needs
+the type support to create the subscription and the publisher.
+
+Time base: delays run on ``time.monotonic()`` (steady), not on the node clock. The channel emulates a
+network, and a network delays in wall time even when the rest of the graph uses sim time (``/clock``); a
+ROS-time base would freeze in-flight packets while the sim clock pauses and deliver bursts after a jump.
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib
+import math
+import signal
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import rclpy
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    ParameterType,
+    SetParametersResult,
+)
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.publisher import Publisher
+from rclpy.subscription import Subscription
+from rclpy.timer import Timer
+
+from lff_channel.delay_line import ChannelConfigError, DelayLine, DelayModel, Delivered, MAX_DELAY_S
+from lff_channel.qos import CONTROL_PUB_QOS, DIAGNOSTICS_QOS, RELAY_SUB_QOS
+
+__all__ = ["ChannelNode", "DIRECTIONS", "DEFAULT_TOPICS", "import_message_type", "main"]
+
+DIRECTIONS: tuple[str, ...] = ("forward", "backward")
+
+# (input, output) pairs; mirrored in config/channel.yaml.
+DEFAULT_TOPICS: dict[str, list[tuple[str, str]]] = {
+    "forward": [
+        ("/lff/master/to_slave/twist", "/lff/slave/from_master/twist"),
+        ("/lff/master/to_slave/wrench", "/lff/slave/from_master/wrench"),
+        ("/lff/master/to_slave/energy", "/lff/slave/from_master/energy"),
+    ],
+    "backward": [
+        ("/lff/slave/to_master/twist", "/lff/master/from_slave/twist"),
+        ("/lff/slave/to_master/wrench", "/lff/master/from_slave/wrench"),
+        ("/lff/slave/to_master/coupling_wrench", "/lff/master/from_slave/coupling_wrench"),
+        ("/lff/slave/to_master/energy", "/lff/master/from_slave/energy"),
+    ],
+}
+
+STATS_TOPIC = "/lff/channel/stats"
+STATS_MSG_TYPE = "lff_interfaces/msg/ChannelStats"
+
+# DelayModel fields that are node parameters (name, description, upper bound); all lower bounds are 0.
+_MODEL_PARAMS: tuple[tuple[str, str, float], ...] = (
+    ("delay_s", "constant (mean) one-way delay [s]", MAX_DELAY_S),
+    ("jitter_s", "standard deviation of the Gaussian per-packet jitter, clipped to +-3 sigma [s]", 0.5),
+    ("loss", "probability that a message is dropped on purpose [1]", 1.0),
+    ("spike_period_s", "period of the delay spikes, 0 = no spikes [s]", 3600.0),
+    ("spike_duration_s", "length of each delay spike, <= spike_period_s [s]", 3600.0),
+    ("spike_delay_s", "extra delay during a spike [s]", MAX_DELAY_S),
+)
+_MODEL_DEFAULTS: dict[str, float] = {
+    "delay_s": 0.015, "jitter_s": 0.0, "loss": 0.0,
+    "spike_period_s": 0.0, "spike_duration_s": 0.0, "spike_delay_s": 0.0,
+}
+_MODEL_KEYS: tuple[str, ...] = tuple(name for name, _, _ in _MODEL_PARAMS) + ("reorder",)
+
+# Applied delays kept per topic between two reports: bounds memory when stats_period_s is long
+# (p99 is then over the newest samples).
+_WINDOW_MAX = 20000
+_DISCOVERY_PERIOD_S = 0.2     # 5 Hz graph polling until every input topic's type is known
+_UNRESOLVED_GRACE_S = 2.0     # matching takes up to ~2.7 s: warn about unresolved topics only after this
+
+
+def import_message_type(type_name: str) -> type:
+    """Import a message class from ``pkg/msg/Name`` (or ``pkg/Name``) without knowing it beforehand."""
+    parts = type_name.split("/")
+    if len(parts) == 2:
+        parts = [parts[0], "msg", parts[1]]
+    if len(parts) != 3 or parts[1] != "msg" or not all(parts):
+        raise ValueError(f"not a message type name: {type_name!r} (expected pkg/msg/Name)")
+    pkg, sub, name = parts
+    module = importlib.import_module(f"{pkg}.{sub}")
+    try:
+        cls = getattr(module, name)
+    except AttributeError as exc:
+        raise ValueError(f"{pkg}.{sub} has no message {name!r}") from exc
+    if not hasattr(cls, "_TYPE_SUPPORT") and not hasattr(type(cls), "__import_type_support__"):
+        raise ValueError(f"{type_name} is not a rosidl message class")
+    return cls
+
+
+@dataclass
+class _Route:
+    """One relayed topic pair and its counters."""
+
+    index: int
+    direction: str
+    topic: str                 # input topic as configured
+    output_topic: str
+    resolved_topic: str        # after namespace expansion and remapping (what the graph shows)
+    resolved_output: str
+    type_name: str = ""
+    sub: Subscription | None = None
+    pub: Publisher | None = None
+    import_failed: bool = False
+    received: int = 0
+    forwarded: int = 0
+    dropped: int = 0
+    window: deque[float] = field(default_factory=lambda: deque(maxlen=_WINDOW_MAX))
+    last_delay_s: float = math.nan
+    total_delay_s: float = 0.0
+    max_delay_s: float = -math.inf
+
+
+class ChannelNode(Node):
+    """Relays raw messages per direction through a DelayLine; delay model tunable live."""
+
+    def __init__(self, node_name: str = "channel", **kwargs: Any) -> None:
+        super().__init__(node_name, **kwargs)
+        self._lock = threading.Lock()
+        self._t0 = time.monotonic()
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._declare_parameters()
+
+        seed = int(self.get_parameter("seed").value)
+        self._lines: dict[str, DelayLine[tuple[int, bytes]]] = {}
+        self._routes: list[_Route] = []
+        for k, direction in enumerate(DIRECTIONS):
+            # Seeds differ per direction so loss/jitter of T_f and T_b are independent.
+            self._lines[direction] = DelayLine(self._model_from_params(direction), seed=seed + k)
+            self._add_routes(direction)
+        self._check_routes()
+
+        self._tick_rate_hz = int(self.get_parameter("tick_rate_hz").value)
+        # Deliver a packet at the tick nearest its due time (not the first tick after it): the tick
+        # quantisation error becomes +-half a tick around the configured delay instead of 0..1 tick late.
+        self._lead_s = 0.5 / self._tick_rate_hz
+
+        stats_cls = self._import_stats_type()
+        self._stats_cls = stats_cls
+        self._stats_pub = (
+            self.create_publisher(stats_cls, STATS_TOPIC, DIAGNOSTICS_QOS) if stats_cls is not None else None
+        )
+
+        for route in self._routes:
+            if route.type_name:
+                self._connect(route)
+        self._unresolved_warned = False
+        self._discovery_timer: Timer | None = None
+        if any(r.sub is None for r in self._routes):
+            self._discovery_timer = self.create_timer(_DISCOVERY_PERIOD_S, self._discover, clock=self._steady)
+
+        self._tick_timer = self.create_timer(1.0 / self._tick_rate_hz, self._on_tick, clock=self._steady)
+        self._stats_timer = self._make_stats_timer(float(self.get_parameter("stats_period_s").value))
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        for direction in DIRECTIONS:
+            self.get_logger().info(f"{direction}: {self._describe(self._lines[direction].model)}, "
+                                   f"{sum(r.direction == direction for r in self._routes)} topic(s)")
+
+    # ---------------------------------------------------------------- parameters
+    def _declare_parameters(self) -> None:
+        for direction in DIRECTIONS:
+            inputs = [a for a, _ in DEFAULT_TOPICS[direction]]
+            outputs = [b for _, b in DEFAULT_TOPICS[direction]]
+            # Topic lists are read-only: subscriptions and publishers are made once at start.
+            self.declare_parameter(f"{direction}.topics", inputs, ParameterDescriptor(
+                description=f"{direction} input topic names (relayed to {direction}.output_topics)",
+                type=ParameterType.PARAMETER_STRING_ARRAY, read_only=True))
+            self.declare_parameter(f"{direction}.output_topics", outputs, ParameterDescriptor(
+                description=f"{direction} output topic names, same length and order as {direction}.topics",
+                type=ParameterType.PARAMETER_STRING_ARRAY, read_only=True))
+            # Declared typed but unset by default (an empty list would be typed BYTE_ARRAY by rclpy).
+            self.declare_parameter(f"{direction}.types", Parameter.Type.STRING_ARRAY, ParameterDescriptor(
+                description=(f"optional message types (pkg/msg/Name) of {direction}.topics, same length; "
+                             "an empty entry or no list = discover the type from the graph"),
+                type=ParameterType.PARAMETER_STRING_ARRAY, read_only=True))
+            for name, desc, upper in _MODEL_PARAMS:
+                self.declare_parameter(f"{direction}.{name}", _MODEL_DEFAULTS[name], ParameterDescriptor(
+                    description=f"{direction}: {desc}", type=ParameterType.PARAMETER_DOUBLE,
+                    floating_point_range=[FloatingPointRange(from_value=0.0, to_value=upper, step=0.0)]))
+            self.declare_parameter(f"{direction}.reorder", False, ParameterDescriptor(
+                description=(f"{direction}: let jittered messages overtake each other [bool]; "
+                             "false = FIFO, a late message holds back the following ones"),
+                type=ParameterType.PARAMETER_BOOL))
+        self.declare_parameter("tick_rate_hz", 1000, ParameterDescriptor(
+            description="delivery timer rate [Hz]; delivery error is +-0.5/tick_rate_hz",
+            type=ParameterType.PARAMETER_INTEGER, read_only=True,
+            integer_range=[IntegerRange(from_value=100, to_value=5000, step=1)]))
+        self.declare_parameter("stats_period_s", 1.0, ParameterDescriptor(
+            description=f"period of the ChannelStats report on {STATS_TOPIC} [s]",
+            type=ParameterType.PARAMETER_DOUBLE,
+            floating_point_range=[FloatingPointRange(from_value=0.05, to_value=3600.0, step=0.0)]))
+        self.declare_parameter("seed", 0, ParameterDescriptor(
+            description="random seed of the loss and jitter draws (backward uses seed + 1) [1]",
+            type=ParameterType.PARAMETER_INTEGER, read_only=True,
+            integer_range=[IntegerRange(from_value=0, to_value=2**31 - 1, step=1)]))
+
+    def _model_from_params(self, direction: str, pending: dict[str, Any] | None = None) -> DelayModel:
+        """DelayModel from the current parameters, overridden by ``pending`` (raises ChannelConfigError)."""
+        pending = pending or {}
+
+        def value(key: str) -> Any:
+            name = f"{direction}.{key}"
+            return pending[name] if name in pending else self.get_parameter(name).value
+
+        return DelayModel(
+            **{name: float(value(name)) for name, _, _ in _MODEL_PARAMS}, reorder=bool(value("reorder"))
+        )
+
+    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        """Validate a live change by building the new models first; swap them only if all are valid."""
+        pending = {p.name: p.value for p in params}
+        new_models: dict[str, DelayModel] = {}
+        for direction in DIRECTIONS:
+            if any(f"{direction}.{key}" in pending for key in _MODEL_KEYS):
+                try:
+                    new_models[direction] = self._model_from_params(direction, pending)
+                except (ChannelConfigError, TypeError, ValueError) as exc:
+                    return SetParametersResult(successful=False, reason=f"{direction}: {exc}")
+        if "stats_period_s" in pending:
+            self.destroy_timer(self._stats_timer)
+            self._stats_timer = self._make_stats_timer(float(pending["stats_period_s"]))
+        with self._lock:
+            for direction, model in new_models.items():
+                # In-flight packets keep their delivery times (DelayLine.set_model).
+                self._lines[direction].set_model(model)
+        for direction, model in new_models.items():
+            self.get_logger().info(f"{direction} delay model changed: {self._describe(model)}")
+        return SetParametersResult(successful=True)
+
+    @staticmethod
+    def _describe(model: DelayModel) -> str:
+        text = f"delay {model.delay_s * 1e3:.1f} ms, jitter {model.jitter_s * 1e3:.1f} ms, loss {model.loss:g}"
+        if model.reorder:
+            text += ", reordering"
+        if model.spike_period_s > 0.0 and model.spike_delay_s > 0.0:
+            text += (f", spikes +{model.spike_delay_s * 1e3:.1f} ms for {model.spike_duration_s:g} s "
+                     f"every {model.spike_period_s:g} s")
+        return text
+
+    # ---------------------------------------------------------------- topics and types
+    def _add_routes(self, direction: str) -> None:
+        inputs = list(self.get_parameter(f"{direction}.topics").value or [])
+        outputs = list(self.get_parameter(f"{direction}.output_topics").value or [])
+        types = list(self.get_parameter_or(f"{direction}.types").value or [])  # unset = discover
+        if len(inputs) != len(outputs):
+            raise ValueError(f"{direction}.topics ({len(inputs)}) and {direction}.output_topics "
+                             f"({len(outputs)}) must have the same length")
+        if types and len(types) != len(inputs):
+            raise ValueError(f"{direction}.types ({len(types)}) must be empty or as long as "
+                             f"{direction}.topics ({len(inputs)})")
+        for k, (src, dst) in enumerate(zip(inputs, outputs)):
+            route = _Route(index=len(self._routes), direction=direction, topic=src, output_topic=dst,
+                           resolved_topic=self.resolve_topic_name(src),
+                           resolved_output=self.resolve_topic_name(dst),
+                           type_name=types[k] if types else "")
+            self._routes.append(route)
+
+    def _check_routes(self) -> None:
+        seen: set[str] = set()
+        for route in self._routes:
+            if route.resolved_topic == route.resolved_output:
+                raise ValueError(f"{route.topic}: output topic equals input topic (relay loop)")
+            if route.resolved_topic in seen:
+                raise ValueError(f"{route.resolved_topic} is relayed twice")
+            seen.add(route.resolved_topic)
+        outputs = [r.resolved_output for r in self._routes]
+        if len(set(outputs)) != len(outputs):
+            raise ValueError("two routes publish on the same output topic")
+        if set(outputs) & seen:
+            raise ValueError("an output topic is also an input topic (relay loop)")
+
+    def _import_stats_type(self) -> type | None:
+        try:
+            return import_message_type(STATS_MSG_TYPE)
+        except (ImportError, ValueError) as exc:
+            self.get_logger().warning(f"{STATS_MSG_TYPE} not importable ({exc}); {STATS_TOPIC} disabled, "
+                                      "stats() still works")
+            return None
+
+    def _connect(self, route: _Route) -> bool:
+        """Create the raw subscription and the publisher once the route's type is known."""
+        try:
+            msg_type = import_message_type(route.type_name)
+        except (ImportError, ValueError) as exc:
+            if not route.import_failed:  # discovery retries; log this once per route
+                self.get_logger().error(f"{route.topic}: cannot import {route.type_name}: {exc}")
+                route.import_failed = True
+            return False
+        route.pub = self.create_publisher(msg_type, route.output_topic, CONTROL_PUB_QOS)
+        # functools.partial keeps a one-argument callback: a (msg, msg_info) callback crashes the
+        # EventsExecutor (PLATFORM.md).
+        route.sub = self.create_subscription(
+            msg_type, route.topic, functools.partial(self._on_raw, route.index), RELAY_SUB_QOS, raw=True)
+        self.get_logger().info(f"{route.direction}: {route.resolved_topic} -> {route.resolved_output} "
+                               f"[{route.type_name}]")
+        return True
+
+    def _discover(self) -> None:
+        """Slow timer: look up unresolved input (or output) topic types in the graph."""
+        graph = dict(self.get_topic_names_and_types())
+        pending = [r for r in self._routes if r.sub is None]
+        for route in pending:
+            candidates = graph.get(route.resolved_topic) or graph.get(route.resolved_output) or []
+            if len(set(candidates)) > 1:
+                self.get_logger().warning(f"{route.topic}: several types in the graph {candidates}; waiting",
+                                          once=True)
+                continue
+            if candidates:
+                route.type_name = candidates[0]
+                self._connect(route)
+        unresolved = [r.resolved_topic for r in self._routes if r.sub is None]
+        if not unresolved and self._discovery_timer is not None:
+            # cancel, not destroy: this runs inside the timer's own callback
+            self._discovery_timer.cancel()
+            self.get_logger().info("all relayed topic types resolved")
+        elif not self._unresolved_warned and time.monotonic() - self._t0 > _UNRESOLVED_GRACE_S:
+            self._unresolved_warned = True
+            self.get_logger().warning(f"waiting for a publisher (type unknown) on: {', '.join(unresolved)}")
+
+    # ---------------------------------------------------------------- data path
+    def _now(self) -> float:
+        """Steady time since node start [s] (spike phases and profiles start at node start)."""
+        return time.monotonic() - self._t0
+
+    def _on_raw(self, index: int, data: bytes) -> None:
+        """Per-message callback: stamp and queue the bytes, nothing else."""
+        t_recv = self._now()
+        route = self._routes[index]
+        with self._lock:
+            route.received += 1
+            if not self._lines[route.direction].push(t_recv, (index, data)):
+                route.dropped += 1
+
+    def _on_tick(self) -> None:
+        """Delivery timer: publish the packets that are due, in delivery order per direction."""
+        due = self._now() + self._lead_s
+        with self._lock:
+            ready: list[Delivered[tuple[int, bytes]]] = []
+            for line in self._lines.values():
+                if line:
+                    ready.extend(line.pop_ready(due))
+        if not ready:
+            return
+        applied: list[tuple[int, float]] = []
+        for packet in ready:
+            index, data = packet.payload
+            self._routes[index].pub.publish(data)  # type: ignore[union-attr]  # route is connected
+            # Measured, not configured: publish time minus receive time.
+            applied.append((index, self._now() - packet.t_send))
+        with self._lock:
+            for index, delay in applied:
+                route = self._routes[index]
+                route.forwarded += 1
+                route.window.append(delay)
+                route.last_delay_s = delay
+                route.total_delay_s += delay
+                route.max_delay_s = max(route.max_delay_s, delay)
+
+    # ---------------------------------------------------------------- statistics
+    def _make_stats_timer(self, period_s: float) -> Timer:
+        return self.create_timer(period_s, self._publish_stats, clock=self._steady)
+
+    def _snapshot(self, reset: bool) -> dict[str, dict[str, Any]]:
+        with self._lock:
+            out: dict[str, dict[str, Any]] = {}
+            for route in self._routes:
+                window = np.fromiter(route.window, dtype=float, count=len(route.window))
+                if reset:
+                    route.window.clear()
+                model = self._lines[route.direction].model
+                out[route.resolved_topic] = {
+                    "direction": route.direction,
+                    "output_topic": route.resolved_output,
+                    "type": route.type_name,
+                    "connected": route.sub is not None,
+                    "configured_delay_s": model.delay_s,
+                    "received": route.received,
+                    "forwarded": route.forwarded,
+                    "dropped": route.dropped,
+                    "window_count": int(window.size),
+                    "delay_mean_s": float(window.mean()) if window.size else math.nan,
+                    "delay_p50_s": float(np.percentile(window, 50)) if window.size else math.nan,
+                    "delay_p99_s": float(np.percentile(window, 99)) if window.size else math.nan,
+                    "delay_last_s": route.last_delay_s,
+                    "delay_mean_total_s": route.total_delay_s / route.forwarded if route.forwarded else math.nan,
+                    "delay_max_total_s": route.max_delay_s if route.forwarded else math.nan,
+                }
+            return out
+
+    def stats(self) -> dict[str, dict[str, Any]]:
+        """Per input topic: counters since start and applied-delay statistics [s] since the last report.
+
+        Does not reset the window (the periodic ChannelStats report does).
+        """
+        return self._snapshot(reset=False)
+
+    def in_flight(self) -> dict[str, int]:
+        """Packets queued per direction."""
+        with self._lock:
+            return {direction: len(line) for direction, line in self._lines.items()}
+
+    def _publish_stats(self) -> None:
+        snapshot = self._snapshot(reset=True)
+        if self._stats_pub is None or self._stats_cls is None:
+            return
+        msg = self._stats_cls()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.header.frame_id = self.get_name()
+        rows = list(snapshot.items())
+        msg.topics = [topic for topic, _ in rows]
+        msg.directions = [row["direction"] for _, row in rows]
+        msg.configured_delay = [float(row["configured_delay_s"]) for _, row in rows]
+        msg.measured_delay_mean = [row["delay_mean_s"] for _, row in rows]
+        msg.measured_delay_p99 = [row["delay_p99_s"] for _, row in rows]
+        msg.measured_delay_last = [row["delay_last_s"] for _, row in rows]
+        msg.received = [row["received"] for _, row in rows]
+        msg.forwarded = [row["forwarded"] for _, row in rows]
+        msg.dropped = [row["dropped"] for _, row in rows]
+        self._stats_pub.publish(msg)
+
+
+def _install_stop_handler() -> threading.Event | None:
+    """SIGINT/SIGTERM set an event that the spin loop checks; None if not on the main thread.
+
+    Used instead of rclpy's handlers (which shut the context down at once and chain to Python's
+    KeyboardInterrupt): a KeyboardInterrupt raised inside a 1 kHz timer callback is logged as a FATAL
+    callback exception by the EventsExecutor, and a context shut down while the node is still being
+    constructed makes the constructor fail (RCLError, or an abort in C++). With a flag, a signal at any
+    point after this call ends the process in order: leave the loop, destroy the node, shut down, exit 0.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        return None
+    stop = threading.Event()
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda *_: stop.set())
+    return stop
+
+
+def main(args: list[str] | None = None) -> None:
+    """Run the channel node alone (``lff-channel [--ros-args ...]``)."""
+    # Imported here: the class itself never creates an executor (bringup composes nodes on one).
+    from rclpy.experimental import EventsExecutor
+    from rclpy.signals import SignalHandlerOptions
+
+    stop = _install_stop_handler()
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO if stop is not None else None)
+    node: ChannelNode | None = None
+    executor = None
+    try:
+        node = ChannelNode()
+        executor = EventsExecutor()
+        executor.add_node(node)
+        # EventsExecutor.spin() ignores SIGINT (PLATFORM.md); spin_once returns at least every 0.1 s,
+        # so the stop flag is seen within 0.1 s.
+        while rclpy.ok() and not (stop is not None and stop.is_set()):
+            executor.spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if executor is not None:
+            executor.shutdown()
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()
