@@ -43,7 +43,7 @@ MASTER_CONTROLLER_PARAMS: list[ParamSpec] = COMMON + [
     ParamSpec("passivity.model_mass", 4.0, "Device inertia M assumed by the model-based PC (eq. 9)", "kg", 1e-3, 1000.0),
     ParamSpec("passivity.model_damping", 2.0, "Device viscous damping B assumed by the model-based PC (eq. 9)", "N s/m", 0.0, 1000.0),
     ParamSpec("passivity.v_floor", 1e-4, "Velocity floor guarding 1/V^2", "m/s", 1e-6, 1.0),
-    ParamSpec("passivity.gamma_max", 1e4, "Cap of the injected damping gamma", "N s/m", 0.0, 1e5),
+    ParamSpec("passivity.gamma_max", 1e5, "Cap of the injected damping gamma (the PC force gamma V stays bounded by |F_h - F~_m| plus the open debt, and by limits.force)", "N s/m", 0.0, 1e6),
     ParamSpec("passivity.gamma_release", 0.0, "Passive force filter: release time constant of gamma (0 = off)", "s", 0.0, 1.0),
     ParamSpec("bilateral.c2", 1.0, "Environmental force feedback gain C2 (eq. 2)", "1", 0.0, 10.0),
     ParamSpec("bilateral.channel_tdpa", True, "Master-side channel TDPA passivity controller on"),

@@ -56,7 +56,7 @@ class MasterParams:
     c2: float = 1.0
     channel_tdpa: bool = True
     beta_max_Ns_m: float = 1000.0
-    v_floor_m_s: float = 1e-3
+    v_floor_m_s: float = 1e-4
     alpha_rate_max_per_s: float = 500.0
     force_limit_N: float = 60.0
     force_rate_limit_N_s: float = 20000.0

@@ -65,8 +65,8 @@ class PassivityParams:
     method: Method = "tdpa"
     model_mass_kg: float = 4.0
     model_damping_Ns_m: float = 2.0
-    v_floor_m_s: float = 1e-3
-    gamma_max_Ns_m: float = 400.0
+    v_floor_m_s: float = 1e-4
+    gamma_max_Ns_m: float = 1e5
     gamma_release_s: float = 0.0
 
     def __post_init__(self) -> None:
