@@ -33,6 +33,32 @@ __all__ = ["MasterParamError", "MasterParams", "MasterInputs", "MasterStep", "Ma
 
 FloatArray = NDArray[np.float64]
 
+# Inputs beyond this magnitude (forces [N], velocities [m/s]) are garbage, not measurements; the bound also
+# keeps V^2 and the energy sums finite. Extra (fallback) damping is clipped to _MAX_EXTRA_DAMPING_NS_M.
+_ABSURD = 1e6
+_MAX_EXTRA_DAMPING_NS_M = 1e6
+
+
+def _vector(x: object, n: int) -> FloatArray | None:
+    """``x`` as a float vector of shape (n,), every entry finite and within +-_ABSURD; else None."""
+    try:
+        a = np.asarray(x, dtype=np.float64)
+    except (TypeError, ValueError):
+        return None
+    # NaN fails the comparison, so this one test rejects NaN, Inf and absurd values
+    if a.shape != (n,) or not (np.abs(a) <= _ABSURD).all():
+        return None
+    return a
+
+
+def _factor(x: object, upper: float = 1.0) -> float:
+    """A scale factor clipped to [0, upper]; NaN or a non-number gives 0 (the safe side: faded out)."""
+    try:
+        value = float(x)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        return 0.0
+    return 0.0 if math.isnan(value) else min(max(value, 0.0), upper)
+
 
 class MasterParamError(ValueError):
     """Master controller parameters out of range or inconsistent."""
@@ -137,6 +163,8 @@ class MasterController:
     x_m: FloatArray = field(init=False)
     alpha: FloatArray = field(init=False)
     u_prev: FloatArray = field(init=False)
+    f_c_held: FloatArray = field(init=False)
+    f_e_held: FloatArray = field(init=False)
     ticks: int = 0
     _method: tuple[str, str] | None = None
 
@@ -151,6 +179,9 @@ class MasterController:
         self.x_m = np.zeros(self.n_dof)
         self.alpha = np.zeros(self.n_dof)
         self.u_prev = np.zeros(self.n_dof)
+        # last well-formed slave forces received (a malformed sample is not used; the last good one is held)
+        self.f_c_held = np.zeros(self.n_dof)
+        self.f_e_held = np.zeros(self.n_dof)
 
     def step(self, params: MasterParams, inputs: MasterInputs) -> MasterStep:
         dt = self.dt
@@ -164,13 +195,17 @@ class MasterController:
             f_h, accepted = self.ft.output, False
         else:
             f_h, accepted = self.ft.update(inputs.f_h_raw, params.ft, dt)
-        v_m = np.asarray(inputs.v_m, dtype=np.float64)
-        if v_m.shape != (self.n_dof,) or not np.isfinite(v_m).all():
+        v_m = _vector(inputs.v_m, self.n_dof)
+        if v_m is None:
             v_m = np.zeros(self.n_dof)  # the node rejects these first; never integrate garbage
 
-        f_e = np.asarray(inputs.f_e_received, dtype=np.float64) * inputs.slave_fade
+        slave_fade = _factor(inputs.slave_fade)
+        f_e_rx = _vector(inputs.f_e_received, self.n_dof)
+        if f_e_rx is not None:
+            self.f_e_held = f_e_rx.copy()  # no alias of the caller's buffer
+        f_e = self.f_e_held * slave_fade
         alpha_target, dalpha_dfe = evaluate_alpha(params.schedule, f_e)
-        alpha_target = alpha_target * min(max(inputs.alpha_scale, 0.0), 1.0)
+        alpha_target = alpha_target * _factor(inputs.alpha_scale)
         if self.ticks == 0:
             alpha = alpha_target
         else:
@@ -180,7 +215,10 @@ class MasterController:
         self.alpha = alpha
 
         self.channel.receive(inputs.e_in_slave_received)
-        f_c = np.asarray(inputs.f_c_received, dtype=np.float64) * inputs.slave_fade
+        f_c_rx = _vector(inputs.f_c_received, self.n_dof)
+        if f_c_rx is not None:
+            self.f_c_held = f_c_rx.copy()
+        f_c = self.f_c_held * slave_fade
         f_m, beta = master_channel_step(
             self.channel,
             f_c_received=f_c,
@@ -194,8 +232,8 @@ class MasterController:
         gp = gain_port_step(
             params.passivity, self.gain_port, f_h=f_h, v_m=v_m, f_m=f_m, alpha=alpha, alpha_dot=alpha_dot, dt=dt
         )
-        u = alpha * f_h - f_m - (gp.gamma + max(inputs.extra_damping_Ns_m, 0.0)) * v_m
-        u = u * min(max(inputs.fade, 0.0), 1.0)
+        u = alpha * f_h - f_m - (gp.gamma + _factor(inputs.extra_damping_Ns_m, _MAX_EXTRA_DAMPING_NS_M)) * v_m
+        u = u * _factor(inputs.fade)
         du_max = params.force_rate_limit_N_s * dt
         u = np.minimum(np.maximum(u, self.u_prev - du_max), self.u_prev + du_max)
         u = np.minimum(np.maximum(u, -params.force_limit_N), params.force_limit_N)
