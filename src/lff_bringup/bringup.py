@@ -468,8 +468,10 @@ def _wait_matched(state: RunState, mon: Monitor, spin: Any, check_failure: Any) 
     topics = G.key_topics(plan.args.mode)
     graph = {n.name for n in plan.graph_nodes}
     if plan.recorder:
+        # the recorder subscribes a topic once it has a publisher: wait until it records every key topic
         graph.add(G.RECORDER.name)
-        topics = topics + [G.KeyTopic(G.T_MASTER_STATE, "master_controller", (G.RECORDER.name,))]
+        recorded = [kt.topic for kt in topics] + [G.T_MASTER_STATE, G.T_SLAVE_STATE] + ([G.T_TARGET] if plan.sim else [])
+        topics = topics + [G.KeyTopic(t, "", (G.RECORDER.name,)) for t in recorded]
     deadline = time.monotonic() + plan.args.match_timeout
     missing = ["(not checked yet)"]
     while time.monotonic() < deadline:
@@ -574,6 +576,12 @@ def run_compose(state: RunState) -> int:
                 state.metrics = {"error": f"{type(exc).__name__}: {exc}"}
         state.extra["cpu_total_s"] = G.cpu_seconds() - cpu0
         _stop_recorder_process(state)
+        if mon is not None:
+            try:
+                cg.executor.remove_node(mon.node)
+                mon.destroy()
+            except Exception:  # noqa: BLE001  (teardown)
+                pass
         cg.close()
     return code
 
@@ -602,7 +610,7 @@ def _compose_metrics(plan: Plan, nodes: Mapping[str, Any]) -> dict[str, Any] | N
 
 
 def _recorder_params(plan: Plan, Parameter: Any) -> list[Any]:
-    return [Parameter("output_dir", Parameter.Type.STRING, str(plan.args.record))]
+    return [Parameter("bag", Parameter.Type.STRING, str(plan.args.record.resolve()))]
 
 
 def _start_recorder_process(plan: Plan) -> Any:
@@ -612,7 +620,7 @@ def _start_recorder_process(plan: Plan) -> Any:
     from .supervisor import _pdeathsig, child_env
 
     exe = shutil.which("lff-recorder") or "lff-recorder"
-    cmd = [exe, "--ros-args", "-r", f"__node:={G.RECORDER.name}", "-p", f"output_dir:={plan.args.record}", *plan.ros_args]
+    cmd = [exe, "--ros-args", "-r", f"__node:={G.RECORDER.name}", "-p", f"bag:={plan.args.record.resolve()}", *plan.ros_args]
     return subprocess.Popen(cmd, env=child_env(plan.domain_id, executable=exe), start_new_session=True,
                             preexec_fn=_pdeathsig, stdin=subprocess.DEVNULL)
 
@@ -683,7 +691,7 @@ def run_isolate(state: RunState) -> int:
         if changed:
             cmd += ["--params-file", str(params)]
         if spec is G.RECORDER:
-            cmd += ["-p", f"output_dir:={plan.args.record}"]
+            cmd += ["-p", f"bag:={plan.args.record.resolve()}"]
         cmd += plan.ros_args
         child = sup.start(spec.name, cmd, env, stats_path=stats)
         log(f"started {spec.name} (pid {child.pid})")
@@ -780,10 +788,10 @@ class HardwareInput:
 
 
 HARDWARE_INPUTS = (
-    HardwareInput("master", G.T_FT, "geometry_msgs/msg/WrenchStamped", ("master_controller", "frames.ft"), "handle F/T sensor wrench"),
+    HardwareInput("master", G.T_FT, "geometry_msgs/msg/WrenchStamped", ("master_controller", "ft_frame_id"), "handle F/T sensor wrench"),
     HardwareInput("master", G.T_TWIST, "geometry_msgs/msg/Twist", None, "haptic device twist"),
     HardwareInput("slave", G.T_SLAVE_TWIST, "geometry_msgs/msg/Twist", None, "slave robot twist"),
-    HardwareInput("slave", G.T_SLAVE_WRENCH, "geometry_msgs/msg/WrenchStamped", ("slave", "frames.ft"), "slave F/T sensor wrench"),
+    HardwareInput("slave", G.T_SLAVE_WRENCH, "geometry_msgs/msg/WrenchStamped", ("slave", "robot_wrench_frame_id"), "slave F/T sensor wrench"),
 )
 
 

@@ -153,6 +153,17 @@ class KeyTopic:
     subscribers: tuple[str, ...]
 
 
+# Channel outputs each node must subscribe before a run (the data its control law needs; the master does
+# not use the slave's twist).
+CHANNEL_CONSUMERS = {
+    "/lff/slave/from_master/twist": ("slave",),
+    "/lff/slave/from_master/energy": ("slave",),
+    "/lff/master/from_slave/wrench": ("master_controller",),
+    "/lff/master/from_slave/coupling_wrench": ("master_controller",),
+    "/lff/master/from_slave/energy": ("master_controller",),
+}
+
+
 def _channel_topics() -> list[KeyTopic]:
     try:
         from lff_channel.params import DEFAULT_TOPICS
@@ -160,10 +171,10 @@ def _channel_topics() -> list[KeyTopic]:
         return []
     out = []
     for direction, (inputs, outputs) in DEFAULT_TOPICS.items():
-        src, dst = ("master_controller", "slave") if direction == "forward" else ("slave", "master_controller")
+        src = "master_controller" if direction == "forward" else "slave"
         for a, b in zip(inputs, outputs):
             out.append(KeyTopic(a, src, ("channel",)))
-            out.append(KeyTopic(b, "channel", (dst,)))
+            out.append(KeyTopic(b, "channel", CHANNEL_CONSUMERS.get(b, ())))
     return out
 
 
@@ -185,8 +196,21 @@ KEY_TOPICS = key_topics("sim")
 
 
 # ------------------------------------------------------------------------------------------- params
+# Replace a node's class without touching this table: "NAME=module:Class[,NAME=module:Class...]" (e.g. a
+# device driver written as a node class, or a test double). Read by compose and isolate alike.
+CLASS_ENV = "LFF_BRINGUP_NODE_CLASSES"
+
+
+def class_path(spec: NodeSpec) -> str:
+    for item in os.environ.get(CLASS_ENV, "").split(","):
+        name, _, path = item.strip().partition("=")
+        if name == spec.name and ":" in path:
+            return path
+    return spec.class_path
+
+
 def load_class(spec: NodeSpec) -> type:
-    module, _, cls = spec.class_path.partition(":")
+    module, _, cls = class_path(spec).partition(":")
     return getattr(importlib.import_module(module), cls)
 
 
