@@ -250,7 +250,7 @@ class Topology:
             run(["ip", "-n", ns, "link", "set", "dev", ifname, "mtu", str(mtu)])
         run(["ip", "-n", ns, "link", "set", "dev", ifname, "up"])
 
-    def veth(self, ns_a: str, ns_b: str, if_a: str = "lffv0", if_b: str = "lffv1") -> Link:
+    def veth(self, ns_a: str, ns_b: str, if_a: str = "lffv0", if_b: str = "lffv1", wait: bool = True) -> Link:
         """A veth pair ``ns_a:if_a <-> ns_b:if_b`` with addresses 10.213.<n>.1 / .2."""
         n = self._next_subnet()
         run(["ip", "-n", ns_a, "link", "add", if_a, "type", "veth", "peer", "name", if_b, "netns", ns_b])
@@ -258,13 +258,15 @@ class Topology:
         self._addr(ns_a, if_a, link.addr_a, 24)
         self._addr(ns_b, if_b, link.addr_b, 24)
         self.links.append(link)
+        if wait:
+            self.wait_link(link)
         return link
 
     def relay_link(self, ns_a: str, ns_b: str, *, delay_s: float, jitter_s: float = 0.0,
                    loss: float = 0.0, jitter_mode: str = "smooth", jitter_period_s: float = 0.05,
                    seed: int = 0, if_a: str = "lfft0", if_b: str = "lfft1",
                    relay_ns: str | None = None, ready_timeout_s: float = 15.0,
-                   rt_priority: int = 10) -> Link:
+                   rt_priority: int = 10, wait: bool = True) -> Link:
         """A tap-to-tap link through the user-space relay (:mod:`lff_bringup.netem`) in ``relay_ns``
         (created if None); delay/jitter/loss apply to each direction."""
         n = self._next_subnet()
@@ -295,7 +297,27 @@ class Topology:
         self._addr(ns_a, if_a, link.addr_a, 24)
         self._addr(ns_b, if_b, link.addr_b, 24)
         self.links.append(link)
+        if wait:
+            self.wait_link(link)
         return link
+
+    def wait_link(self, link: Link, timeout_s: float = 10.0) -> float:
+        """Wait (bounded) until UDP passes both ways across ``link``; return the seconds it took.
+
+        Starting DDS participants within milliseconds of ``ip link set up`` made their discovery fail
+        in about half of the runs here (SPDP announcements were seen arriving, but never answered,
+        for 12 s); once a UDP round trip had crossed the link (neighbours resolved both ways, link
+        settled) it never failed. So every link is probed before it is handed out."""
+        t0 = time.monotonic()
+        while True:
+            left = timeout_s - (time.monotonic() - t0)
+            if left <= 0:
+                raise NetnsError(f"no UDP round trip across {link.ns_a}:{link.if_a} <-> {link.ns_b}:{link.if_b} "
+                                 f"within {timeout_s} s")
+            res = measure_link(self, link, count=10, interval_s=0.02, port=47998, settle_s=0.1,
+                               linger_s=min(0.5, max(left, 0.05)))
+            if res["received"] >= 3:
+                return time.monotonic() - t0
 
     def stop_relay(self, link: Link) -> dict[str, Any] | None:
         """Stop a relay link's process (SIGTERM) and return its statistics."""
@@ -351,13 +373,31 @@ table inet {NFT_TABLE} {{
         return dict(zip(names, (int(x) for x in cp.stdout.split())))
 
     # -- processes ------------------------------------------------------------------------------------
+    def host_shm(self, ns: str) -> Path:
+        """The directory that is ``/dev/shm`` for processes of ``ns`` started by :meth:`spawn`."""
+        d = self.workdir / f"shm_{ns.rsplit('_', 1)[-1]}"
+        d.mkdir(mode=0o1777, exist_ok=True)
+        return d
+
     def spawn(self, ns: str, argv: Sequence[str], *, name: str, env: Mapping[str, str] | None = None,
-              cwd: str | os.PathLike | None = None) -> ManagedProcess:
-        """Start ``argv`` inside ``ns`` in a new session; stdout+stderr go to ``<workdir>/<name>.log``."""
+              cwd: str | os.PathLike | None = None, private_shm: bool = True) -> ManagedProcess:
+        """Start ``argv`` inside ``ns`` in a new session; stdout+stderr go to ``<workdir>/<name>.log``.
+
+        ``private_shm``: give the namespace its own ``/dev/shm`` (a directory of the workdir, the same
+        for every process of that namespace, bind-mounted in the private mount namespace that
+        ``ip netns exec`` makes). Without it, namespaces on one machine share ``/dev/shm``: UDP ports are
+        per namespace but Fast DDS's shared-memory ports (``/dev/shm/fastrtps_port<N>``) are not, so
+        participants of two "hosts" that picked the same participant id collide there and discovery
+        fails intermittently; two real hosts never share memory.
+        """
         log_path = str(self.workdir / f"{name}.log")
+        cmd = ["ip", "netns", "exec", ns]
+        if private_shm:
+            cmd += ["sh", "-c", 'mount --bind "$0" /dev/shm && exec "$@"', str(self.host_shm(ns))]
+        cmd += list(argv)
         logf = open(log_path, "wb")
         try:
-            popen = subprocess.Popen(["ip", "netns", "exec", ns, *argv], stdout=logf, stderr=subprocess.STDOUT,
+            popen = subprocess.Popen(cmd, stdout=logf, stderr=subprocess.STDOUT,
                                      stdin=subprocess.DEVNULL, env=dict(env) if env is not None else None,
                                      cwd=cwd, start_new_session=True)
         finally:
@@ -451,7 +491,7 @@ def probe_client(server: str, port: int, count: int, interval_s: float, linger_s
 
 
 def measure_link(topo: Topology, link: Link, count: int = 1000, interval_s: float = 0.002,
-                 port: int = 47999) -> dict:
+                 port: int = 47999, settle_s: float = 0.3, linger_s: float = 1.0) -> dict:
     """Run the probe across ``link`` (client in ns_a, server in ns_b); return the client's stats."""
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join(
@@ -460,9 +500,10 @@ def measure_link(topo: Topology, link: Link, count: int = 1000, interval_s: floa
     srv = topo.spawn(link.ns_b, [sys.executable, "-m", "lff_bringup.netns", "probe-server", "--bind",
                                  link.addr_b, "--port", str(port), "--duration", repr(dur)],
                      name=f"probe_srv_{port}", env=env)
-    time.sleep(0.3)
+    time.sleep(settle_s)  # the server binds its socket (a lost first probe only counts as loss)
     cp = run([sys.executable, "-m", "lff_bringup.netns", "probe-client", "--server", link.addr_b,
-              "--port", str(port), "--count", str(count), "--interval", repr(interval_s)],
+              "--port", str(port), "--count", str(count), "--interval", repr(interval_s),
+              "--linger", repr(linger_s)],
              netns=link.ns_a, timeout=dur + 30.0)
     srv.stop(grace_s=2.0)
     return json.loads(cp.stdout)
@@ -480,6 +521,7 @@ def _main(argv: list[str] | None = None) -> int:
     pc.add_argument("--port", type=int, default=47999)
     pc.add_argument("--count", type=int, default=1000)
     pc.add_argument("--interval", type=float, default=0.002)
+    pc.add_argument("--linger", type=float, default=1.0, help="wait for late echoes [s]")
     pd = sub.add_parser("demo", help="build A <-relay-> B, measure it with the probe, delete everything")
     pd.add_argument("--delay", type=float, default=0.015)
     pd.add_argument("--jitter", type=float, default=0.003)
@@ -491,7 +533,7 @@ def _main(argv: list[str] | None = None) -> int:
     if a.cmd == "probe-server":
         return probe_server(a.bind, a.port, a.duration)
     if a.cmd == "probe-client":
-        print(json.dumps(probe_client(a.server, a.port, a.count, a.interval)))
+        print(json.dumps(probe_client(a.server, a.port, a.count, a.interval, a.linger)))
         return 0
     if a.cmd == "sweep":
         print(json.dumps(sweep_stale()))
