@@ -298,7 +298,331 @@ def test_discovery_range_and_static_peers(topo, case):
         assert res["sent"] == 0
 
 
+
+# ----------------------------------------------------------------------------------- lff graph split
+# Observer (run as this file's "observe" role inside a namespace): raw subscriptions to the diagnostics
+# topics (RELIABLE, deep history: every sample, also over the lossy link), decoded after the run.
+#  - e_obs_channel of MasterState / SlaveState: the channel TDPA observers (W_M, W_S), min over the run;
+#  - optional: one-way delay of a relayed topic from its header stamps (valid here because all
+#    namespaces share one clock; across real hosts it needs synchronised clocks, docs/multihost.md).
+def _observe_role(topics_arg: str, duration_s: float, out: str) -> int:
+    import signal as _signal
+
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.experimental import EventsExecutor
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from rclpy.serialization import deserialize_message
+    from rclpy.signals import SignalHandlerOptions
+
+    from geometry_msgs.msg import WrenchStamped
+    from lff_interfaces.msg import MasterState, OperatorTarget, SlaveState
+
+    kinds = {"master_state": ("/lff/master/state", MasterState), "slave_state": ("/lff/slave/state", SlaveState),
+             "target": ("/lff/operator/target", OperatorTarget),
+             "fwd_wrench": ("/lff/slave/from_master/wrench", WrenchStamped),
+             "bwd_wrench": ("/lff/master/from_slave/wrench", WrenchStamped)}
+    wanted = [k for k in topics_arg.split(",") if k]
+    stop = {"flag": False}
+    _signal.signal(_signal.SIGTERM, lambda *_: stop.update(flag=True))
+    _signal.signal(_signal.SIGINT, lambda *_: stop.update(flag=True))
+    ctx = Context()
+    rclpy.init(context=ctx, signal_handler_options=SignalHandlerOptions.NO)
+    node = rclpy.create_node("lffmh_observer", context=ctx, start_parameter_services=False)
+    ex = EventsExecutor(context=ctx)
+    ex.add_node(node)
+    rel = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.VOLATILE)
+    be = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT)
+    bufs: dict[str, list] = {}
+    clock = node.get_clock()
+    for k in wanted:
+        topic, cls = kinds[k]
+        buf: list = []
+        bufs[k] = buf
+        if k.endswith("_wrench"):  # receive time matters: stamp it in the callback
+            node.create_subscription(cls, topic, lambda m, b=buf: b.append((clock.now().nanoseconds, m)), be)
+        else:
+            node.create_subscription(cls, topic, buf.append, rel, raw=True)
+    t_end = time.monotonic() + duration_s
+    try:
+        while not stop["flag"] and time.monotonic() < t_end:
+            ex.spin_once(timeout_sec=0.1)
+    except ExternalShutdownException:
+        pass
+    res: dict[str, Any] = {}
+    for k, buf in bufs.items():
+        topic, cls = kinds[k]
+        if k.endswith("_wrench"):
+            d = [(t_ns - (m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec)) * 1e-9 for t_ns, m in buf]
+            res[k] = {"delay_s": N.summarize(d)}
+            continue
+        msgs = [deserialize_message(b, cls) for b in buf]
+        r: dict[str, Any] = {"n": len(msgs)}
+        if k in ("master_state", "slave_state"):
+            active = [m for m in msgs if getattr(m, "state", "active") == "active"]
+            obs = [min(m.e_obs_channel) for m in msgs if len(m.e_obs_channel)]
+            r["e_obs_channel_min_J"] = min(obs) if obs else None
+            r["e_obs_channel_final_J"] = obs[-1] if obs else None
+            r["n_active"] = len(active)
+            r["states"] = sorted({getattr(m, "state", "") for m in msgs})
+            seqs = [int(m.seq) for m in msgs]
+            r["seq_gaps"] = int(sum(1 for x, y in zip(seqs, seqs[1:]) if y != x + 1))
+            if k == "slave_state":
+                f_e = [m.f_e[0] for m in msgs if len(m.f_e)]
+                r["peak_fe_N"] = max(f_e) if f_e else None
+        res[k] = r
+    Path(out).write_text(json.dumps(res, indent=1))
+    ex.shutdown()
+    node.destroy_node()
+    ctx.try_shutdown()
+    return 0
+
+
+_BRINGUP_DURATION_S = float(os.environ.get("LFF_MULTIHOST_DURATION_S", "0") or 0)  # 0: whole trajectory
+
+
+def _bringup(topo: N.Topology, ns: str, only: str, out_dir: Path, env: dict[str, str], sets: list[str],
+             layout: str = "--compose") -> N.ManagedProcess:
+    argv = [sys.executable, "-m", "lff_bringup.bringup", "--only", only, layout, "--quiet",
+            "--summary", str(out_dir / f"summary_{only.replace(',', '_')}.json"), "--match-timeout", "60"]
+    if _BRINGUP_DURATION_S > 0:
+        argv += ["--duration", repr(_BRINGUP_DURATION_S)]
+    for s_ in sets:
+        argv += ["--set", s_]
+    return topo.spawn(ns, argv, name=f"bringup_{only.replace(',', '_')}", env=env, cwd=str(out_dir))
+
+
+def split_run(topo: N.Topology, ns_master: str, ns_slave: str, out_dir: Path, *, sets: list[str] = (),
+              env_extra: dict[str, str] | None = None, observe_delay: bool = True,
+              timeout_s: float = 240.0) -> dict[str, Any]:
+    """``lff-bringup --only slave`` in ``ns_slave`` and ``--only master,channel`` in ``ns_master`` (the
+    same namespace for a single-host run); observers on both sides; returns the summaries and the
+    observations. Processes are stopped (process groups) before returning, also on failure."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    env = _child_env({"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET", **(env_extra or {})})
+    me = str(Path(__file__).resolve())
+    obs_s = out_dir / "observe_slave_side.json"
+    obs_m = out_dir / "observe_master_side.json"
+    procs = []
+    try:
+        procs.append(topo.spawn(ns_slave, [sys.executable, me, "observe",
+                                           "slave_state" + (",fwd_wrench" if observe_delay else ""),
+                                           repr(timeout_s), str(obs_s)], name="observe_s", env=env))
+        procs.append(topo.spawn(ns_master, [sys.executable, me, "observe",
+                                            "master_state" + (",bwd_wrench" if observe_delay else ""),
+                                            repr(timeout_s), str(obs_m)], name="observe_m", env=env))
+        slave = _bringup(topo, ns_slave, "slave", out_dir, env, list(sets))
+        master = _bringup(topo, ns_master, "master,channel", out_dir, env, list(sets))
+        procs += [slave, master]
+        t0 = time.monotonic()
+        rc_m = master.wait(timeout_s)
+        rc_s = slave.wait(max(30.0, timeout_s - (time.monotonic() - t0)))
+        wall = time.monotonic() - t0
+        for p in procs[:2]:
+            p.stop(grace_s=15.0)  # SIGTERM: the observers write their JSON
+        res: dict[str, Any] = {"rc_master": rc_m, "rc_slave": rc_s, "wall_s": wall,
+                               "log_master": master.log()[-4000:], "log_slave": slave.log()[-4000:]}
+        for key, path in (("summary_master", out_dir / "summary_master_channel.json"),
+                          ("summary_slave", out_dir / "summary_slave.json"),
+                          ("observe_slave", obs_s), ("observe_master", obs_m)):
+            res[key] = json.loads(path.read_text()) if path.exists() else None
+        return res
+    finally:
+        for p in procs:
+            p.stop(grace_s=10.0)
+
+
+def _metrics(res: dict[str, Any]) -> dict[str, Any]:
+    s = res.get("summary_master") or {}
+    return s.get("metrics") or {}
+
+
+def _brief(res: dict[str, Any]) -> dict[str, Any]:
+    m = _metrics(res)
+    keys = ("rmse_free_N", "rmse_contact_N", "stable", "peak_fe_N", "contact_episodes", "passivity_violation_J",
+            "samples")
+    out = {k: m.get(k) for k in keys}
+    sm = res.get("summary_master") or {}
+    out["status"] = sm.get("status")
+    out["rates_hz"] = {n: v.get("rate_hz") for n, v in (sm.get("nodes") or {}).items()}
+    ss = res.get("summary_slave") or {}
+    out["rates_hz"].update({n: v.get("rate_hz") for n, v in (ss.get("nodes") or {}).items()})
+    out["channel"] = {d: {k: (sm.get("channel") or {}).get(d, {}).get(k) for k in
+                          ("configured_delay_ms", "measured_delay_mean_ms", "measured_delay_p99_ms", "dropped")}
+                      for d in ("forward", "backward")}
+    for side in ("observe_master", "observe_slave"):
+        o = res.get(side) or {}
+        out[side] = {k: v for k, v in o.items()}
+    out["wall_s"] = res.get("wall_s")
+    return out
+
+
+def _assert_teleop_ok(res: dict[str, Any], label: str) -> dict[str, Any]:
+    assert res["rc_master"] == 0 and res["rc_slave"] == 0, (label, res["log_master"][-2500:], res["log_slave"][-2500:])
+    sm = res["summary_master"]
+    assert sm and sm["status"] == "completed", (label, sm and sm.get("status"), res["log_master"][-2500:])
+    m = _metrics(res)
+    assert "rmse_free_N" in m, (label, m)
+    assert m["stable"], (label, m)
+    assert m["contact_episodes"] >= 1 and m["peak_fe_N"] > 5.0, (label, m)
+    # the channel TDPA keeps both ports passive: W_M, W_S never below -1e-9 J (every sample observed)
+    for side, key in (("observe_master", "master_state"), ("observe_slave", "slave_state")):
+        o = (res[side] or {}).get(key) or {}
+        assert o.get("n", 0) > 1000, (label, side, o)
+        assert o["e_obs_channel_min_J"] is not None and o["e_obs_channel_min_J"] >= -1e-9, (label, side, o)
+    return m
+
+
+def _offline_band(extra_delay_s: tuple[float, float], sets: list[str] = ()) -> tuple[dict, dict]:
+    """Offline lockstep metrics of the same config with the channel delay increased by the two bounds."""
+    from lff_bringup.config import DEFAULT_CONFIG, apply_sets, load_config_file, resolve_graph
+    from lff_bringup.lockstep import run_lockstep
+
+    overrides = load_config_file(DEFAULT_CONFIG) if DEFAULT_CONFIG.is_file() else {}
+    overrides = apply_sets({k: dict(v) for k, v in overrides.items()}, list(sets))
+    out = []
+    for extra in extra_delay_s:
+        values = resolve_graph(overrides)
+        for d in ("forward", "backward"):
+            values["channel"][f"{d}.delay_s"] = float(values["channel"][f"{d}.delay_s"]) + extra
+        out.append(run_lockstep(values).metrics)
+    return out[0], out[1]
+
+
+_RUNS: dict[str, dict[str, Any]] = {}  # label -> split_run result, shared by the tests below (same module)
+_NODES_MISSING: list[str] = []
+try:
+    import importlib.util as _ilu
+
+    for _mod in ("lff_bringup.bringup", "lff_master.master_controller_node", "lff_master.master_device_sim_node",
+                 "lff_slave.slave_node", "lff_channel.channel_node", "lff_interfaces.msg"):
+        if _ilu.find_spec(_mod) is None:
+            _NODES_MISSING.append(_mod)
+except (ImportError, ValueError) as _e:  # pragma: no cover
+    _NODES_MISSING.append(str(_e))
+needs_graph = pytest.mark.skipif(bool(_NODES_MISSING), reason=f"lff graph not installed: {_NODES_MISSING}")
+
+
+def _record(label: str, res: dict[str, Any]) -> None:
+    _RUNS[label] = res
+    print(f"\n[multihost] {label}: " + json.dumps(_brief(res), indent=1, default=str))
+
+
+@pytest.mark.netns
+@pytest.mark.ros
+@pytest.mark.slow
+@needs_netns
+@needs_graph
+def test_split_single_host_reference(topo, tmp_path):
+    """Reference: the same two bringup processes (--only master,channel / --only slave) on ONE host (one
+    namespace), so the only difference to the runs below is the network between them."""
+    a = topo.add_ns("a")
+    res = split_run(topo, a, a, tmp_path / "single")
+    _record("single_host", res)
+    _assert_teleop_ok(res, "single_host")
+
+
+@pytest.mark.netns
+@pytest.mark.ros
+@pytest.mark.slow
+@needs_netns
+@needs_graph
+def test_split_across_veth(topo, tmp_path):
+    """Master side in namespace A, slave side in B, a plain veth between them: every sample crosses as UDP,
+    the teleoperation works and its RMSE matches the single-host run.
+
+    Tolerance of the RMSE comparison: the veth hop adds ~0.1-0.3 ms per direction to the 15 ms the channel
+    emulates (the DDS round trip across the link measured ~1 ms p50 here vs ~0.5 ms on one host), i.e.
+    < 2 % of the loop delay; what differs between two live runs is mostly real-time jitter (unaligned 1 kHz
+    ticks add 0..~2.5 ms per direction, late ticks on a shared 2-core machine). The live runs must
+    therefore agree with each other within the band the bringup test allows a live run around the offline
+    reference (15 % of the value + 0.1 N), and each must lie in the offline band spanned by lockstep runs
+    with +0 and +3 ms of delay per direction, widened by the same margin.
+    """
+    a, b = topo.add_ns("a"), topo.add_ns("b")
+    link = topo.veth(a, b)
+    topo.nft_link(a, link.if_a)
+    k0 = topo.link_counters(a, link.if_a)
+    res = split_run(topo, a, b, tmp_path / "veth")
+    k1 = topo.link_counters(a, link.if_a)
+    nft = topo.nft_counters(a)
+    res["link"] = {"nft": nft, "tx_packets": k1["tx_packets"] - k0["tx_packets"],
+                   "rx_packets": k1["rx_packets"] - k0["rx_packets"]}
+    _record("veth", res)
+    print("[multihost] veth link counters:", json.dumps(res["link"]))
+    m = _assert_teleop_ok(res, "veth")
+    # DDS data really crossed the link as UDP: every sample the channel forwarded to the slave left A
+    # through the veth, every sample of the slave the channel received came in through it
+    ch = res["summary_master"]["channel"]
+    assert ch["forward"]["forwarded"] > 3 * 15_000, ch["forward"]
+    assert nft["udp_out"] >= ch["forward"]["forwarded"], (nft, ch["forward"])
+    assert nft["udp_in"] >= ch["backward"]["received"] > 4 * 15_000, (nft, ch["backward"])
+    assert res["link"]["tx_packets"] >= nft["udp_out"] and res["link"]["rx_packets"] >= nft["udp_in"]
+    lo_ref, hi_ref = _offline_band((0.0, 3e-3))
+    for key in ("rmse_free_N", "rmse_contact_N"):
+        lo, hi = sorted((lo_ref[key], hi_ref[key]))
+        margin = 0.15 * lo_ref[key] + 0.1
+        assert lo - margin <= m[key] <= hi + margin, (key, m[key], lo_ref[key], hi_ref[key])
+        ref = _RUNS.get("single_host")
+        if ref and _metrics(ref).get(key) is not None:
+            r = _metrics(ref)[key]
+            assert abs(m[key] - r) <= 0.15 * r + 0.1, (key, m[key], "single host", r)
+
+
+@pytest.mark.netns
+@pytest.mark.ros
+@pytest.mark.slow
+@needs_netns
+@needs_graph
+def test_split_across_delayed_lossy_link(topo, tmp_path):
+    """The issue's run: 15 ms +- 3 ms of real link delay each way (user-space relay), 1 % loss each way
+    (nftables), and the channel's own 15 ms emulated on top: stable contact, both channel TDPA observers
+    >= -1e-9 J all run long, RMSE reported against the no-extra-delay runs.
+
+    The RMSE is checked against the offline reference of the same config with the delay the loop really
+    has: channel 15 ms + link 12..18 ms (+ up to 3 ms of tick phase and DDS hops), i.e. lockstep runs
+    with +12 ms and +21 ms per direction, widened by 25 % + 0.2 N (lost samples are held, not
+    retransmitted: the controllers see a slightly staler signal than the lockstep channel gives)."""
+    a, b = topo.add_ns("a"), topo.add_ns("b")
+    link = topo.relay_link(a, b, delay_s=0.015, jitter_s=0.003, seed=11)
+    topo.nft_link(a, link.if_a, loss=0.01)
+    topo.nft_link(b, link.if_b, loss=0.01)
+    probe = N.measure_link(topo, link, count=1000, interval_s=0.001)
+    res = split_run(topo, a, b, tmp_path / "relay")
+    relay = topo.stop_relay(link)
+    res["link"] = {"probe": probe, "relay": {k: relay[k] for k in ("ab", "ba", "realtime")} if relay else None,
+                   "nft": {"a": topo.nft_counters(a), "b": topo.nft_counters(b)}}
+    _record("relay_15ms_3ms_1pct", res)
+    print("[multihost] relay link:", json.dumps(res["link"], indent=1))
+    m = _assert_teleop_ok(res, "relay")
+    # the link was what it should be while the graph ran
+    nft = res["link"]["nft"]
+    for side in ("a", "b"):
+        offered, dropped = nft[side]["udp_in_offered"], nft[side].get("loss_drop", 0)
+        assert offered > 20_000 and 0.005 <= dropped / offered <= 0.02, (side, nft[side])
+    for d in ("ab", "ba"):
+        st = relay[d]
+        assert abs(st["delay_mean_s"] - 0.015) < 1e-3 and st["delay_max_s"] <= 0.018 + 1e-6, st
+    # the delay the slave really saw (header stamps; one clock on this machine): channel + link
+    fwd = res["observe_slave"]["fwd_wrench"]["delay_s"]
+    assert 0.027 <= fwd["p50"] <= 0.036, fwd
+    # reference: offline band at the loop's real delay, and the runs without link delay
+    lo_ref, hi_ref = _offline_band((12e-3, 21e-3))
+    base = _RUNS.get("veth") or _RUNS.get("single_host")
+    for key in ("rmse_free_N", "rmse_contact_N"):
+        lo, hi = sorted((lo_ref[key], hi_ref[key]))
+        margin = 0.25 * lo + 0.2
+        line = f"[multihost] {key}: relay {m[key]:.3f} N, offline band [{lo:.3f}, {hi:.3f}] N"
+        if base:
+            line += f", no extra delay {_metrics(base)[key]:.3f} N"
+        print(line)
+        assert lo - margin <= m[key] <= hi + margin, (key, m[key], lo, hi)
+
 if __name__ == "__main__":
-    # helper roles for the DDS tests: ROLE DURATION COUNT RATE OUT
+    # helper roles: "echo|ping DURATION COUNT RATE OUT" (DDS ping-pong), "observe TOPICS DURATION OUT"
+    if sys.argv[1] == "observe":
+        sys.exit(_observe_role(sys.argv[2], float(sys.argv[3]), sys.argv[4]))
     r, d, c, rate, o = sys.argv[1:6]
     sys.exit(_dds_role(r, float(d), int(c), float(rate), o))

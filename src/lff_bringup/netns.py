@@ -528,6 +528,15 @@ def _main(argv: list[str] | None = None) -> int:
     pd.add_argument("--loss", type=float, default=0.01, help="nftables loss on each host's egress")
     pd.add_argument("--count", type=int, default=2000)
     pd.add_argument("--interval", type=float, default=0.001)
+    pg = sub.add_parser("split", help="run lff-bringup split across two namespaces (master,channel in A; "
+                                      "slave in B), print both summaries and the link statistics")
+    pg.add_argument("--delay", type=float, default=0.0, help="link delay each way [s] (0: plain veth)")
+    pg.add_argument("--jitter", type=float, default=0.0, help="link delay varies within +-jitter [s]")
+    pg.add_argument("--loss", type=float, default=0.0, help="nftables loss each way [1]")
+    pg.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: inherited, else 42)")
+    pg.add_argument("--out", default="results/multihost", help="summaries and logs go here")
+    pg.add_argument("--timeout", type=float, default=300.0, help="bound of the whole run [s]")
+    pg.add_argument("bringup_args", nargs="*", help="after --: more lff-bringup arguments for both sides")
     sub.add_parser("sweep", help="delete namespaces left by dead runs")
     a = p.parse_args(argv)
     if a.cmd == "probe-server":
@@ -538,10 +547,12 @@ def _main(argv: list[str] | None = None) -> int:
     if a.cmd == "sweep":
         print(json.dumps(sweep_stale()))
         return 0
-    miss = missing_requirements(need_nft=a.loss > 0)
+    miss = missing_requirements(need_nft=a.cmd == "split" or a.loss > 0)
     if miss:
         print(f"missing: {', '.join(miss)}", file=sys.stderr)
         return 2
+    if a.cmd == "split":
+        return _split(a)
     with Topology() as topo:
         na, nb = topo.add_ns("a"), topo.add_ns("b")
         link = topo.relay_link(na, nb, delay_s=a.delay, jitter_s=a.jitter)
@@ -554,6 +565,47 @@ def _main(argv: list[str] | None = None) -> int:
             res["nft"] = {"a": topo.nft_counters(na), "b": topo.nft_counters(nb)}
         print(json.dumps(res, indent=1))
     return 0
+
+
+def _split(a: argparse.Namespace) -> int:
+    out = Path(a.out).resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    env = dict(os.environ)
+    env["ROS_DOMAIN_ID"] = str(a.domain_id if a.domain_id is not None else env.get("ROS_DOMAIN_ID") or 42)
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "SUBNET")
+    env["PYTHONUNBUFFERED"] = "1"
+    rc = 1
+    with Topology(workdir=out / "netns") as topo:
+        na, nb = topo.add_ns("a"), topo.add_ns("b")
+        if a.delay > 0:
+            link = topo.relay_link(na, nb, delay_s=a.delay, jitter_s=a.jitter)
+        else:
+            link = topo.veth(na, nb)
+        topo.nft_link(na, link.if_a, loss=a.loss)
+        topo.nft_link(nb, link.if_b, loss=a.loss)
+        print(f"[split] {na} {link.addr_a} <-> {nb} {link.addr_b} ({link.kind}, delay {a.delay * 1e3:g} ms "
+              f"+-{a.jitter * 1e3:g} ms, loss {a.loss:g}); ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}", flush=True)
+        procs = {}
+        for ns, only in ((nb, "slave"), (na, "master,channel")):
+            tag = only.replace(",", "_")
+            argv = [sys.executable, "-m", "lff_bringup.bringup", "--only", only,
+                    "--summary", str(out / f"summary_{tag}.json"), *a.bringup_args]
+            procs[only] = topo.spawn(ns, argv, name=f"bringup_{tag}", env=env, cwd=str(out))
+        t0 = time.monotonic()
+        rcs = {}
+        for only, p in procs.items():
+            rcs[only] = p.wait(max(1.0, a.timeout - (time.monotonic() - t0)))
+        for p in procs.values():
+            p.stop(grace_s=10.0)
+        relay = topo.stop_relay(link) if link.kind == "relay" else None
+        report = {"exit_codes": rcs, "nft": {"a": topo.nft_counters(na), "b": topo.nft_counters(nb)},
+                  "relay": {k: relay[k] for k in ("ab", "ba")} if relay else None}
+        (out / "link.json").write_text(json.dumps(report, indent=1))
+        for only, p in procs.items():
+            print(f"--- {only} ---\n{p.log()[-3000:]}")
+        print(json.dumps(report, indent=1))
+        rc = 0 if all(v == 0 for v in rcs.values()) else 1
+    return rc
 
 
 if __name__ == "__main__":
