@@ -135,6 +135,7 @@ class RecorderNode(Node):
         self._closed = False
         self._stop = threading.Event()
         self.max_queue = 0
+        self.writer_cpu_s = 0.0
 
         # the parameter snapshots: a channel written directly (not subscribed) and a latched publisher
         self._param_cid: int | None = None
@@ -346,6 +347,12 @@ class RecorderNode(Node):
 
     # ---------------------------------------------------------------- writing
     def _write_loop(self) -> None:
+        try:
+            self._write_loop_inner()
+        finally:
+            self.writer_cpu_s = time.thread_time()
+
+    def _write_loop_inner(self) -> None:
         q = self._queue
         w = self._writer
         while True:
@@ -410,7 +417,7 @@ class RecorderNode(Node):
         self.get_logger().info(
             f"bag {self.bag_dir} finalised: {meta['message_count']} messages on "
             f"{len(meta['topics_with_message_count'])} topics, {meta['duration']['nanoseconds'] / 1e9:.2f} s "
-            f"(max queue {self.max_queue})")
+            f"(max queue {self.max_queue}, writer thread CPU {self.writer_cpu_s:.2f} s)")
         return meta
 
     def destroy_node(self) -> None:
