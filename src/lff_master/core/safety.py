@@ -133,6 +133,13 @@ class InputValidator:
         if frame_id is not None:
             self.frame_id = frame_id
 
+    def reject(self, kind: str, reason: str, *, undo_accept: bool = False) -> bool:
+        """Count a rejection found by the caller (a check this class does not know); ``undo_accept``
+        takes back the acceptance of a sample :meth:`check` had passed."""
+        if undo_accept and self.accepted > 0:
+            self.accepted -= 1
+        return self._reject(kind, reason)
+
     def _reject(self, kind: str, reason: str) -> bool:
         self.rejected += 1
         self.reasons[kind] += 1
@@ -141,20 +148,20 @@ class InputValidator:
 
     def check(
         self,
-        values: FloatArray | Sequence[float],
+        values: Sequence[float],
         *,
         stamp_s: float | None = None,
         frame_id: str | None = None,
         now_s: float | None = None,
     ) -> bool:
         """True if the sample is acceptable. ``stamp_s``/``frame_id`` are None for unstamped messages
-        (``Twist``); ``now_s`` is the receiver's clock in the stamp's time base (ROS time)."""
-        v = np.asarray(values, dtype=np.float64)
-        if v.shape != (self.size,):
-            return self._reject("size", f"expected {self.size} components, got shape {v.shape}")
-        if not np.all(np.isfinite(v)):
+        (``Twist``); ``now_s`` is the receiver's clock in the stamp's time base (ROS time). ``values``: a
+        short sequence of floats (pure Python on purpose: cheaper than numpy for 1..6 values)."""
+        if len(values) != self.size:
+            return self._reject("size", f"expected {self.size} components, got {len(values)}")
+        if not all(map(math.isfinite, values)):
             return self._reject("non_finite", "non-finite value (NaN/Inf)")
-        peak = float(np.max(np.abs(v))) if self.size else 0.0
+        peak = max(map(abs, values)) if self.size else 0.0
         if peak > self.limit:
             return self._reject("limit", f"|value| {peak:.6g} beyond the limit {self.limit:.6g}")
         if frame_id is not None and self.frame_id and frame_id != self.frame_id:

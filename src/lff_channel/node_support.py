@@ -1,0 +1,183 @@
+"""Pieces shared by the 1 kHz control nodes (master controller, master device sim, slave): tick-period
+statistics, the in-memory trace ring buffer, the e-stop interface and the ``main()`` spin loop.
+
+Nothing here creates an executor or a context except :func:`run_node`, which is what each node module's
+``main()`` calls when the node runs alone in its own process.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+
+__all__ = ["LATE_THRESHOLD_S", "TickStats", "Trace", "EstopInterface", "run_node"]
+
+# A tick is "late" when its period exceeds 1.5 ms (at the nominal 1 kHz: half a period late).
+LATE_THRESHOLD_S = 1.5e-3
+_WINDOW = 1 << 17  # periods kept for the percentiles (~131 s at 1 kHz); counts cover the whole run
+
+
+class TickStats:
+    """Tick periods (``time.perf_counter``) and compute times of one timer callback."""
+
+    def __init__(self, window: int = _WINDOW) -> None:
+        self._periods = np.zeros(window)
+        self._compute = np.zeros(window)
+        self._window = window
+        self.ticks = 0
+        self.late = 0
+        self.max_period_s = 0.0
+        self._last: float | None = None
+        self._t_start: float | None = None
+
+    def begin(self) -> float:
+        now = time.perf_counter()
+        if self._last is not None:
+            period = now - self._last
+            self._periods[(self.ticks - 1) % self._window] = period
+            if period > LATE_THRESHOLD_S:
+                self.late += 1
+            if period > self.max_period_s:
+                self.max_period_s = period
+        else:
+            self._t_start = now
+        self._last = now
+        self.ticks += 1
+        return now
+
+    def end(self, t_begin: float) -> None:
+        self._compute[(self.ticks - 1) % self._window] = time.perf_counter() - t_begin
+
+    def as_dict(self) -> dict[str, Any]:
+        n_per = min(max(self.ticks - 1, 0), self._window)
+        n_cmp = min(self.ticks, self._window)
+        per = self._periods[:n_per] * 1e3
+        cmp_ = self._compute[:n_cmp] * 1e3
+        elapsed = (self._last - self._t_start) if (self._last is not None and self._t_start is not None) else 0.0
+
+        def pct(a: np.ndarray, q: float) -> float:
+            return float(np.percentile(a, q)) if a.size else math.nan
+
+        return {
+            "ticks": self.ticks,
+            "rate_hz": (self.ticks - 1) / elapsed if elapsed > 0 else math.nan,
+            "period_ms_p50": pct(per, 50),
+            "period_ms_p99": pct(per, 99),
+            "period_ms_max": self.max_period_s * 1e3 if n_per else math.nan,
+            "late_fraction": self.late / (self.ticks - 1) if self.ticks > 1 else 0.0,
+            "compute_ms_p50": pct(cmp_, 50),
+            "compute_ms_p99": pct(cmp_, 99),
+        }
+
+
+class Trace:
+    """Fixed-size ring buffer of per-tick scalars (one row per tick, one column per field)."""
+
+    def __init__(self, fields: Sequence[str], max_samples: int) -> None:
+        if max_samples < 1:
+            raise ValueError(f"max_samples must be >= 1, got {max_samples}")
+        self.fields = tuple(fields)
+        self._data = np.zeros((int(max_samples), len(self.fields)))
+        self._n = 0
+
+    def record(self, *values: float) -> None:
+        self._data[self._n % self._data.shape[0]] = values
+        self._n += 1
+
+    def as_dict(self) -> dict[str, np.ndarray]:
+        cap = self._data.shape[0]
+        if self._n <= cap:
+            rows = self._data[: self._n]
+        else:
+            k = self._n % cap
+            rows = np.concatenate([self._data[k:], self._data[:k]])
+        return {name: rows[:, j].copy() for j, name in enumerate(self.fields)}
+
+
+class EstopInterface:
+    """``~/estop`` and ``~/reset`` (``std_srvs/Trigger``) and the latched ``/lff/estop`` (``std_msgs/Bool``,
+    true = stop) on ``node``, driving a :class:`~lff_master.core.safety.SafetySupervisor`.
+
+    The e-stop latches until ``~/reset``; a reset is refused while the topic's last value is still true
+    (publish false first), so a latched stop on the topic cannot be overridden by a service call alone.
+    """
+
+    def __init__(self, node: Any, supervisor: Any, topic: str = "/lff/estop") -> None:
+        from std_msgs.msg import Bool
+        from std_srvs.srv import Trigger
+
+        from .qos import LATCHED_QOS
+
+        self._node = node
+        self._sup = supervisor
+        self.topic_value = False
+        self.topic = topic
+        node.create_service(Trigger, "~/estop", self._on_estop)
+        node.create_service(Trigger, "~/reset", self._on_reset)
+        self._sub = node.create_subscription(Bool, topic, self._on_topic, LATCHED_QOS)
+
+    def trigger(self, reason: str) -> bool:
+        first = self._sup.estop(reason)
+        if first:
+            self._node.get_logger().error(f"E-STOP: {reason}; command fades to 0 and stays there until ~/reset")
+        return first
+
+    def reset(self) -> tuple[bool, str]:
+        if self.topic_value:
+            return False, f"reset refused: {self._node.resolve_topic_name(self.topic)} is still true (publish false first)"
+        was = self._sup.estopped
+        ok, message = self._sup.reset()
+        if ok and was:
+            self._node.get_logger().warning(f"e-stop reset: {message}")
+        return ok, message
+
+    def _on_estop(self, request: Any, response: Any) -> Any:
+        self.trigger("service ~/estop")
+        response.success = True
+        response.message = "estop latched"
+        return response
+
+    def _on_reset(self, request: Any, response: Any) -> Any:
+        response.success, response.message = self.reset()
+        return response
+
+    def _on_topic(self, msg: Any) -> None:
+        self.topic_value = bool(msg.data)
+        if self.topic_value:
+            self.trigger(f"topic {self._node.resolve_topic_name(self.topic)}")
+
+
+def run_node(factory: Callable[[], Any], args: list[str] | None = None) -> None:
+    """``main()`` of a node module: rclpy.init, the node, an EventsExecutor spun with ``spin_once`` (its
+    ``spin()`` ignores SIGINT, PLATFORM.md), Ctrl-C / external shutdown handled as in Jazzy's
+    demo_nodes_py, node destroyed and rclpy shut down in ``finally``. ``--ros-args`` (remaps, params
+    files, ``--log-level``, ``--enclave``) are rclpy's."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.experimental import EventsExecutor
+
+    rclpy.init(args=args)
+    node = None
+    executor = None
+    try:
+        node = factory()
+        executor = EventsExecutor()
+        executor.add_node(node)
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except Exception:
+        # a callback that raced the SIGINT handler's context shutdown: a clean stop, not a crash
+        if rclpy.ok():
+            raise
+    finally:
+        if executor is not None:
+            executor.shutdown()
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()

@@ -1,0 +1,410 @@
+"""The ``master_controller`` node: the master side of the teleoperation loop at ``rate_hz`` (1 kHz).
+
+Per tick, exactly like the offline lockstep simulation (``lff_bringup.lockstep``), one call of the core's
+:meth:`~lff_master.core.controller.MasterController.step` with the parameter snapshot in force:
+
+- inputs: the newest handle F/T sample (``None`` when no new sample arrived since the last tick: the
+  conditioner holds), the newest device twist V_m, and the newest slave data received (F_c, F_e, E_in^S),
+  each validated on arrival (:mod:`lff_master.core.safety`; rejected samples are counted, the last good
+  value is held);
+- safety: the supervisor's fade (F/T / twist watchdogs, e-stop), slave_fade, alpha_scale and
+  extra damping (slave-data watchdog fallback) go into ``MasterInputs``;
+- outputs: the force command, what the slave receives (V_m, F_h, the master port energy with x_m as the
+  position; x_m is integrated by the core from V_m) and ``MasterState`` (every tick, every field).
+
+Topics (absolute, remappable): subscribes ``/lff/master/ft_wrench`` (WrenchStamped, frame ``ft_frame_id``),
+``/lff/master/device_twist`` (Twist in ``command_frame_id``), ``/lff/master/from_slave/{wrench, coupling_wrench,
+energy}``, ``/lff/estop``; publishes ``/lff/master/force_command``, ``/lff/master/to_slave/{twist, wrench,
+energy}``, ``/lff/master/state``. Services ``~/estop``, ``~/reset``. See docs/nodes.md.
+"""
+
+from __future__ import annotations
+
+import time
+import traceback
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from geometry_msgs.msg import Twist, WrenchStamped
+from rclpy._rclpy_pybind11 import RCLError
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+
+from lff_channel.msg_convert import (
+    PortEnergyPacker,
+    TwistPacker,
+    WrenchStampedPacker,
+    parse_port_energy,
+    parse_twist,
+    parse_wrench_stamped,
+    to_float_seq,
+)
+from lff_channel.node_support import EstopInterface, TickStats, Trace, run_node
+from lff_channel.qos import CONTROL_PUB_QOS, CONTROL_SUB_QOS, DIAGNOSTICS_QOS
+from lff_channel.ros_params import ParamSnapshot, Snapshot
+from lff_interfaces.msg import MasterState, PortEnergy
+
+from .core.controller import MasterController, MasterInputs, MasterParams
+from .core.safety import ACTIVE, InputValidator, SafetyParams, SafetySupervisor
+from .params import MASTER_CONTROLLER_PARAMS, master_params_from_values, safety_params_from_values
+
+__all__ = ["MasterControllerNode", "MasterConfig", "build_master_config", "TRACE_FIELDS", "main"]
+
+TOPICS = {
+    "ft": "/lff/master/ft_wrench",
+    "twist": "/lff/master/device_twist",
+    "command": "/lff/master/force_command",
+    "slave_wrench": "/lff/master/from_slave/wrench",
+    "slave_coupling": "/lff/master/from_slave/coupling_wrench",
+    "slave_energy": "/lff/master/from_slave/energy",
+    "to_slave_twist": "/lff/master/to_slave/twist",
+    "to_slave_wrench": "/lff/master/to_slave/wrench",
+    "to_slave_energy": "/lff/master/to_slave/energy",
+    "state": "/lff/master/state",
+}
+LOCAL_INPUTS = ("ft", "twist")
+REMOTE_INPUTS = ("slave_wrench", "slave_coupling", "slave_energy")
+TRACE_FIELDS = (
+    "t", "f_h", "f_e_received", "f_c_received", "alpha", "alpha_dot", "gamma", "p_obs", "e_obs_gain", "beta",
+    "x_m", "v_m", "force_command", "f_m", "fade", "slave_fade",
+)
+
+
+@dataclass(frozen=True)
+class MasterConfig:
+    master: MasterParams
+    safety: SafetyParams
+
+
+def build_master_config(v: Mapping[str, Any]) -> MasterConfig:
+    """The node's snapshot; raises ValueError (with the reason) on inconsistent values."""
+    if float(v["ft.saturation"]) > float(v["ft.max_abs"]):
+        raise ValueError(
+            f"ft.saturation ({v['ft.saturation']} N) must not exceed ft.max_abs ({v['ft.max_abs']} N): "
+            "samples beyond ft.max_abs are rejected, so the saturation would never act"
+        )
+    return MasterConfig(master=master_params_from_values(v), safety=safety_params_from_values(v))
+
+
+class MasterControllerNode(Node):
+    """Master controller at ``rate_hz``; see the module docstring and docs/nodes.md."""
+
+    def __init__(
+        self,
+        *,
+        node_name: str = "master_controller",
+        context: Any = None,
+        parameter_overrides: list[Any] | None = None,
+        cli_args: list[str] | None = None,
+        **kwargs: Any,
+    ) -> None:
+        super().__init__(
+            node_name, context=context, parameter_overrides=parameter_overrides, cli_args=cli_args, **kwargs
+        )
+        self._params: ParamSnapshot[MasterConfig] = ParamSnapshot(
+            self, MASTER_CONTROLLER_PARAMS, build_master_config, self._on_params_changed
+        )
+        v = self._params.current.values
+        cfg = self._params.current.built
+        self.n_dof = n = int(v["n_dof"])
+        self.rate_hz = float(v["rate_hz"])
+        self.dt = 1.0 / self.rate_hz
+        self.controller = MasterController(n, self.dt)
+        self._frame_id = str(v["frame_id"])
+        self._command_frame = str(v["command_frame_id"])
+
+        # validators (one per subscribed stream) and the supervisor
+        self._val = {
+            "ft": InputValidator("ft_wrench", n),
+            "twist": InputValidator("device_twist", n),
+            "slave_wrench": InputValidator("slave wrench F_e", n),
+            "slave_coupling": InputValidator("slave coupling F_c", n),
+            "slave_energy": InputValidator("slave energy", n),
+        }
+        self._configure_validators(v, cfg)
+        self.supervisor = SafetySupervisor(LOCAL_INPUTS, REMOTE_INPUTS, cfg.safety, remote_label="slave data")
+        self._state_out = self.supervisor.update(time.monotonic(), cfg.safety)
+        self._out_of_order = 0
+        self._controller_errors = 0
+
+        # newest accepted samples (held between arrivals)
+        zero = np.zeros(n)
+        self._ft: np.ndarray = zero.copy()
+        self._ft_new = False
+        self._v_m = zero.copy()
+        self._f_e = zero.copy()
+        self._f_c = zero.copy()
+        self._e_s = zero.copy()
+        self._e_seq = -1
+        self._zero = zero
+        self._last_step = None
+        self._t_tick = 0.0
+
+        self._ros_clock = self.get_clock()
+        # stamps and ages on the node clock; without sim time that is the system clock, read cheaply
+        self._system_time = not bool(self.get_parameter("use_sim_time").value)
+        self._stats = TickStats()
+        self._trace: Trace | None = None
+
+        # publishers: the 1 kHz control data is serialised here (raw CDR bytes, msg_convert), MasterState
+        # is a reused message object (publish() serialises at once)
+        self._pub_cmd = self.create_publisher(WrenchStamped, TOPICS["command"], CONTROL_PUB_QOS)
+        self._pub_twist = self.create_publisher(Twist, TOPICS["to_slave_twist"], CONTROL_PUB_QOS)
+        self._pub_wrench = self.create_publisher(WrenchStamped, TOPICS["to_slave_wrench"], CONTROL_PUB_QOS)
+        self._pub_energy = self.create_publisher(PortEnergy, TOPICS["to_slave_energy"], CONTROL_PUB_QOS)
+        self._pub_state = self.create_publisher(MasterState, TOPICS["state"], DIAGNOSTICS_QOS)
+        self._pack_cmd = WrenchStampedPacker(self._command_frame)
+        self._pack_twist = TwistPacker()
+        self._pack_wrench = WrenchStampedPacker(self._frame_id)
+        self._pack_energy = PortEnergyPacker(self._frame_id, n)
+        self._msg_state = MasterState()
+        self._msg_state.header.frame_id = self._frame_id
+
+        # subscriptions: raw CDR (parsed in msg_convert), one-argument callbacks (a (msg, info) callback
+        # crashes the EventsExecutor)
+        for key, mtype, cb in (
+            ("ft", WrenchStamped, self._on_ft),
+            ("twist", Twist, self._on_twist),
+            ("slave_wrench", WrenchStamped, self._on_slave_wrench),
+            ("slave_coupling", WrenchStamped, self._on_slave_coupling),
+            ("slave_energy", PortEnergy, self._on_slave_energy),
+        ):
+            self.create_subscription(mtype, TOPICS[key], cb, CONTROL_SUB_QOS, raw=True)
+        self.estop = EstopInterface(self, self.supervisor)
+
+        self._timer = self.create_timer(self.dt, self._tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.get_logger().info(
+            f"master controller: {n} DoF at {self.rate_hz:g} Hz, schedule {cfg.master.schedule.kind}, "
+            f"passivity {cfg.master.passivity.method}, C2 {cfg.master.c2:g}; expecting F/T in frame "
+            f"{v['ft_frame_id']!r}; state {self._state_out.state} ({self._state_out.reason})"
+        )
+
+    # ------------------------------------------------------------------ parameters
+    def _configure_validators(self, v: Mapping[str, Any], cfg: MasterConfig) -> None:
+        ft_frame, slave_frame = str(v["ft_frame_id"]), str(v["safety.slave_frame_id"])
+        max_age, slave_age = float(v["safety.max_age_s"]), float(v["safety.slave_max_age_s"])
+        f_slave = float(v["safety.max_slave_force"])
+        self._val["ft"].configure(limit=cfg.master.ft.max_abs_N, max_age_s=max_age, frame_id=ft_frame)
+        self._val["twist"].configure(limit=float(v["safety.max_velocity"]))
+        self._val["slave_wrench"].configure(limit=f_slave, max_age_s=slave_age, frame_id=slave_frame)
+        self._val["slave_coupling"].configure(limit=f_slave, max_age_s=slave_age, frame_id=slave_frame)
+        self._val["slave_energy"].configure(max_age_s=slave_age, frame_id=slave_frame)
+
+    def _on_params_changed(self, old: Snapshot[MasterConfig], new: Snapshot[MasterConfig], changed: list[str]) -> None:
+        self._configure_validators(new.values, new.built)
+        text = ", ".join(f"{k}={new.values[k]!r}" for k in changed)
+        a, b = old.built.master, new.built.master
+        if (a.schedule.kind, a.passivity.method) != (b.schedule.kind, b.passivity.method):
+            text += (f" (method {a.schedule.kind}/{a.passivity.method} -> {b.schedule.kind}/{b.passivity.method}"
+                     + ("; gain-port observers reset" if a.passivity.method != b.passivity.method else "") + ")")
+        self.get_logger().info(f"parameters changed, applied at the next tick: {text}")
+
+    # ------------------------------------------------------------------ inputs (tiny callbacks)
+    def _now_ns(self) -> int:
+        return time.time_ns() if self._system_time else self._ros_clock.now().nanoseconds
+
+    def _now_s(self) -> float:
+        return self._now_ns() * 1e-9
+
+    def _reject_log(self, key: str) -> None:
+        self.get_logger().warning(
+            f"rejected {self._val[key].last_reason} (total {self._val[key].rejected})", throttle_duration_sec=1.0
+        )
+
+    def _on_ft(self, data: bytes) -> None:
+        stamp, frame, f = parse_wrench_stamped(data, self.n_dof)
+        if self._val["ft"].check(f, stamp_s=stamp, frame_id=frame, now_s=self._now_s()):
+            self._ft = np.array(f)
+            self._ft_new = True
+            self.supervisor.feed("ft", time.monotonic())
+        else:
+            self._reject_log("ft")
+
+    def _on_twist(self, data: bytes) -> None:
+        v = parse_twist(data, self.n_dof)
+        if self._val["twist"].check(v):
+            self._v_m = np.array(v)
+            self.supervisor.feed("twist", time.monotonic())
+        else:
+            self._reject_log("twist")
+
+    def _on_slave_wrench(self, data: bytes) -> None:
+        stamp, frame, f = parse_wrench_stamped(data, self.n_dof)
+        if self._val["slave_wrench"].check(f, stamp_s=stamp, frame_id=frame, now_s=self._now_s()):
+            self._f_e = np.array(f)
+            self.supervisor.feed("slave_wrench", time.monotonic())
+        else:
+            self._reject_log("slave_wrench")
+
+    def _on_slave_coupling(self, data: bytes) -> None:
+        stamp, frame, f = parse_wrench_stamped(data, self.n_dof)
+        if self._val["slave_coupling"].check(f, stamp_s=stamp, frame_id=frame, now_s=self._now_s()):
+            self._f_c = np.array(f)
+            self.supervisor.feed("slave_coupling", time.monotonic())
+        else:
+            self._reject_log("slave_coupling")
+
+    def _on_slave_energy(self, data: bytes) -> None:
+        stamp, frame, seq, e_in, _e_out, _x_s = parse_port_energy(data)
+        if seq <= self._e_seq:  # newest sample wins by seq (reordered/duplicated: dropped, not a fault)
+            self._out_of_order += 1
+            return
+        val = self._val["slave_energy"]
+        if not val.check(e_in, stamp_s=stamp, frame_id=frame, now_s=self._now_s()):
+            self._reject_log("slave_energy")
+            return
+        if min(e_in) < 0.0:
+            val.reject("negative", "negative cumulative energy", undo_accept=True)
+            self._reject_log("slave_energy")
+            return
+        self._e_seq = seq
+        self._e_s = np.array(e_in)
+        self.supervisor.feed("slave_energy", time.monotonic())
+
+    # ------------------------------------------------------------------ control tick
+    def _tick(self) -> None:
+        if not self.context.ok():
+            return
+        t_begin = self._stats.begin()
+        cfg = self._params.current.built  # one snapshot per tick
+        now = time.monotonic()
+        out = self.supervisor.update(now, cfg.safety)
+        if out.transition is not None:
+            tr = out.transition
+            log = self.get_logger().info if tr.state == ACTIVE else self.get_logger().warning
+            log(f"state {tr.previous} -> {tr.state}: {tr.reason}")
+        self._state_out = out
+
+        f_h_raw = self._ft if self._ft_new else None
+        self._ft_new = False
+        # a silent twist stream must not keep integrating x_m with a held velocity
+        twist_ok = not self.supervisor.watchdog("twist").expired(now, cfg.safety.input_timeout_s)
+        v_m = self._v_m if twist_ok else self._zero
+        try:
+            step = self.controller.step(
+                cfg.master,
+                MasterInputs(
+                    f_h_raw, v_m, self._f_c, self._f_e, self._e_s,
+                    fade=out.fade, slave_fade=out.slave_fade, alpha_scale=out.alpha_scale,
+                    extra_damping_Ns_m=out.extra_damping_Ns_m,
+                ),
+            )
+            if not np.all(np.isfinite(step.force_command)):
+                raise FloatingPointError(f"non-finite force command {step.force_command}")
+        except Exception as exc:  # never let a fault reach the actuator: zero, latch, report
+            self._controller_errors += 1
+            if self.estop.trigger(f"controller error: {type(exc).__name__}: {exc}"):
+                self.get_logger().error(traceback.format_exc())
+            self._publish_zero_command()
+            self._stats.end(t_begin)
+            return
+        self._last_step = step
+        try:
+            self._publish(step, out, cfg)
+        except RCLError:
+            if self.context.ok():
+                raise
+            return  # shutting down (SIGINT handler invalidated the context mid-tick)
+        if self._trace is not None:
+            self._trace.record(
+                self._t_tick, step.f_h[0], self._f_e[0], self._f_c[0], step.alpha[0], step.alpha_dot[0],
+                step.gamma[0], step.p_obs[0], step.e_obs_gain[0], step.beta[0], step.x_m[0], step.v_m[0],
+                step.force_command[0], step.f_m[0], out.fade, out.slave_fade,
+            )
+        self._stats.end(t_begin)
+
+    def _publish_zero_command(self) -> None:
+        sec, nsec = divmod(self._now_ns(), 1_000_000_000)
+        self._pub_cmd.publish(self._pack_cmd.pack(sec, nsec, self._zero))
+
+    def _publish(self, step: Any, out: Any, cfg: MasterConfig) -> None:
+        ns = self._now_ns()
+        self._t_tick = ns * 1e-9
+        sec, nsec = divmod(ns, 1_000_000_000)
+        self._pub_cmd.publish(self._pack_cmd.pack(sec, nsec, step.force_command))
+        self._pub_twist.publish(self._pack_twist.pack(step.v_m))
+        self._pub_wrench.publish(self._pack_wrench.pack(sec, nsec, step.f_h))
+        self._pub_energy.publish(
+            self._pack_energy.pack(sec, nsec, self.controller.ticks, step.e_in, step.e_out, step.x_m))
+
+        s = self._msg_state
+        s.header.stamp.sec = sec
+        s.header.stamp.nanosec = nsec
+        s.seq = self.controller.ticks
+        s.state = out.state
+        s.gain_schedule = cfg.master.schedule.kind
+        s.passivity_method = cfg.master.passivity.method
+        s.alpha = to_float_seq(step.alpha)
+        s.alpha_dot = to_float_seq(step.alpha_dot)
+        s.gamma = to_float_seq(step.gamma)
+        s.p_obs = to_float_seq(step.p_obs)
+        s.e_obs_gain = to_float_seq(step.e_obs_gain)
+        s.e_obs_channel = to_float_seq(step.w_m)
+        s.beta = to_float_seq(step.beta)
+        s.f_h = to_float_seq(step.f_h)
+        s.f_e = to_float_seq(self._f_e)
+        s.f_m = to_float_seq(step.f_m)
+        s.force_command = to_float_seq(step.force_command)
+        s.position = to_float_seq(step.x_m)
+        s.velocity = to_float_seq(step.v_m)
+        s.pc_active = [bool(x) for x in step.pc_active]
+        s.rejected_samples = self.rejected_samples
+        s.fault_reason = out.reason
+        self._pub_state.publish(s)
+
+    # ------------------------------------------------------------------ public API
+    @property
+    def rejected_samples(self) -> int:
+        return sum(v.rejected for v in self._val.values())
+
+    @property
+    def state(self) -> str:
+        return self._state_out.state
+
+    @property
+    def params(self) -> MasterConfig:
+        return self._params.current.built
+
+    def enable_trace(self, max_samples: int) -> None:
+        """Record the per-tick series of :data:`TRACE_FIELDS` (axis 0; ``t`` on the node clock [s]) into
+        a ring buffer of ``max_samples`` rows (the newest are kept)."""
+        self._trace = Trace(TRACE_FIELDS, max_samples)
+
+    def trace(self) -> dict[str, np.ndarray]:
+        return {} if self._trace is None else self._trace.as_dict()
+
+    def stats(self) -> dict[str, Any]:
+        out = self._state_out
+        d = self._stats.as_dict()
+        d.update(
+            rejected_samples=self.rejected_samples,
+            rejected_by_input={k: dict(v.reasons) for k, v in self._val.items() if v.rejected},
+            last_rejection={k: v.last_reason for k, v in self._val.items() if v.last_reason},
+            accepted_samples={k: v.accepted for k, v in self._val.items()},
+            out_of_order=self._out_of_order,
+            controller_errors=self._controller_errors,
+            state=out.state,
+            fault_reason=out.reason,
+            fade=out.fade,
+            slave_fade=out.slave_fade,
+            transitions=self.supervisor.transitions,
+            param_rejections=self._params.rejections,
+            param_version=self._params.current.version,
+            gain_schedule=self.params.master.schedule.kind,
+            passivity_method=self.params.master.passivity.method,
+        )
+        step = self._last_step
+        if step is not None:
+            d.update(alpha=float(step.alpha[0]), x_m=float(step.x_m[0]), force_command=float(step.force_command[0]))
+        return d
+
+
+def main(args: list[str] | None = None) -> None:
+    """``lff-master-controller [--ros-args ...]``"""
+    run_node(MasterControllerNode, args)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,379 @@
+"""The ``slave`` node: the slave controller with the slave side of the channel TDPA at ``rate_hz``.
+
+Per tick, like the lockstep simulation's slave part (``lff_bringup.lockstep``): take the newest master data
+(x_cmd = ``PortEnergy.position`` and E_in^M of the newest sample by ``seq``, v_cmd = the newest twist),
+measure the environment force, run :meth:`~lff_slave.core.SlaveController.step`, send V_s, F_e, F_c and the
+slave port energy back, then move the slave:
+
+- ``mode: sim``: F_e = the virtual wall's force at the virtual slave's state; the virtual slave is
+  integrated over the tick with F_c.
+- ``mode: hardware``: F_c goes to the robot driver on ``/lff/slave/command_wrench`` (WrenchStamped, frame
+  ``command_frame_id``); V_s comes from ``/lff/slave/robot_twist`` (Twist) and F_e from
+  ``/lff/slave/robot_wrench`` (WrenchStamped, expected frame ``robot_wrench_frame_id``); x_s is integrated
+  from V_s. The command stays at zero (state ``waiting``) until both robot inputs have arrived, validated,
+  in the expected frame.
+
+Safety (:mod:`lff_master.core.safety`): every sample validated on arrival; master data silent beyond
+``safety.master_timeout_s`` -> v_cmd fades to 0 and x_cmd is held (the slave holds its position);
+robot inputs silent (hardware) or e-stop (``~/estop``, ``/lff/estop``) -> the applied force fades to 0.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from geometry_msgs.msg import Twist, WrenchStamped
+from rclpy._rclpy_pybind11 import RCLError
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+
+from lff_channel.msg_convert import (
+    PortEnergyPacker,
+    TwistPacker,
+    WrenchStampedPacker,
+    parse_port_energy,
+    parse_twist,
+    parse_wrench_stamped,
+    to_float_seq,
+)
+from lff_channel.node_support import EstopInterface, TickStats, Trace, run_node
+from lff_channel.qos import CONTROL_PUB_QOS, CONTROL_SUB_QOS, DIAGNOSTICS_QOS
+from lff_channel.ros_params import ParamSnapshot, Snapshot
+from lff_interfaces.msg import PortEnergy, SlaveState
+from lff_master.core.safety import ACTIVE, InputValidator, SafetyParams, SafetySupervisor
+
+from .core import SlaveController, SlaveControllerParams, VirtualSlave, VirtualSlaveParams, VirtualWallParams, wall_force
+from .params import SLAVE_PARAMS, slave_models_from_values, slave_safety_from_values
+
+__all__ = ["SlaveNode", "SlaveConfig", "build_slave_config", "TRACE_FIELDS", "main"]
+
+TOPICS = {
+    "master_twist": "/lff/slave/from_master/twist",
+    "master_wrench": "/lff/slave/from_master/wrench",
+    "master_energy": "/lff/slave/from_master/energy",
+    "to_master_twist": "/lff/slave/to_master/twist",
+    "to_master_wrench": "/lff/slave/to_master/wrench",
+    "to_master_coupling": "/lff/slave/to_master/coupling_wrench",
+    "to_master_energy": "/lff/slave/to_master/energy",
+    "state": "/lff/slave/state",
+    "robot_command": "/lff/slave/command_wrench",
+    "robot_twist": "/lff/slave/robot_twist",
+    "robot_wrench": "/lff/slave/robot_wrench",
+}
+REMOTE_INPUTS = ("master_twist", "master_energy")
+HARDWARE_INPUTS = ("robot_twist", "robot_wrench")
+TRACE_FIELDS = ("t", "x_cmd", "v_cmd", "x_s", "v_s", "f_e", "f_c", "w_s", "limited", "fade")
+
+
+@dataclass(frozen=True)
+class SlaveConfig:
+    controller: SlaveControllerParams
+    plant: VirtualSlaveParams
+    wall: VirtualWallParams
+    safety: SafetyParams
+
+
+def build_slave_config(v: Mapping[str, Any]) -> SlaveConfig:
+    """The node's snapshot; raises ValueError (with the reason) on inconsistent values."""
+    ctrl, plant, wall = slave_models_from_values(v)
+    if ctrl.force_limit_N > float(v["safety.max_force"]):
+        raise ValueError(
+            f"controller.force_limit ({ctrl.force_limit_N} N) must not exceed safety.max_force "
+            f"({v['safety.max_force']} N): the master would reject the slave's own coupling force"
+        )
+    return SlaveConfig(ctrl, plant, wall, slave_safety_from_values(v))
+
+
+class SlaveNode(Node):
+    """Slave controller (sim or hardware mode); see the module docstring and docs/nodes.md."""
+
+    def __init__(
+        self,
+        *,
+        node_name: str = "slave",
+        context: Any = None,
+        parameter_overrides: list[Any] | None = None,
+        cli_args: list[str] | None = None,
+        **kwargs: Any,
+    ) -> None:
+        super().__init__(
+            node_name, context=context, parameter_overrides=parameter_overrides, cli_args=cli_args, **kwargs
+        )
+        self._params: ParamSnapshot[SlaveConfig] = ParamSnapshot(
+            self, SLAVE_PARAMS, build_slave_config, self._on_params_changed
+        )
+        v = self._params.current.values
+        cfg = self._params.current.built
+        self.n_dof = n = int(v["n_dof"])
+        self.rate_hz = float(v["rate_hz"])
+        self.dt = 1.0 / self.rate_hz
+        self.mode = str(v["mode"])
+        self.hardware = self.mode == "hardware"
+        self.controller = SlaveController(n)
+        self.plant = VirtualSlave(n)
+        frame = str(v["frame_id"])
+
+        self._val = {
+            "master_twist": InputValidator("master twist v_cmd", n),
+            "master_energy": InputValidator("master energy", n),
+            "master_position": InputValidator("master position x_cmd", n),
+            "robot_twist": InputValidator("robot twist", n),
+            "robot_wrench": InputValidator("robot wrench F_e", n),
+        }
+        self._configure_validators(v)
+        local = HARDWARE_INPUTS if self.hardware else ()
+        self.supervisor = SafetySupervisor(local, REMOTE_INPUTS, cfg.safety, remote_label="master data")
+        self._state_out = self.supervisor.update(time.monotonic(), cfg.safety)
+        self._out_of_order = 0
+
+        zero = np.zeros(n)
+        self._zero = zero
+        self._x_cmd = zero.copy()
+        self._v_cmd = zero.copy()
+        self._e_m = zero.copy()
+        self._e_seq = -1
+        self._robot_v = zero.copy()
+        self._robot_f = zero.copy()
+        self._x_hw = zero.copy()  # hardware: x_s integrated from the robot twist
+        self._ticks = 0
+        self._last: tuple[np.ndarray, ...] | None = None
+        self._t_tick = 0.0
+
+        self._ros_clock = self.get_clock()
+        self._system_time = not bool(self.get_parameter("use_sim_time").value)
+        self._stats = TickStats()
+        self._trace: Trace | None = None
+
+        self._pub_twist = self.create_publisher(Twist, TOPICS["to_master_twist"], CONTROL_PUB_QOS)
+        self._pub_wrench = self.create_publisher(WrenchStamped, TOPICS["to_master_wrench"], CONTROL_PUB_QOS)
+        self._pub_coupling = self.create_publisher(WrenchStamped, TOPICS["to_master_coupling"], CONTROL_PUB_QOS)
+        self._pub_energy = self.create_publisher(PortEnergy, TOPICS["to_master_energy"], CONTROL_PUB_QOS)
+        self._pub_state = self.create_publisher(SlaveState, TOPICS["state"], DIAGNOSTICS_QOS)
+        self._pack_twist = TwistPacker()
+        self._pack_wrench = WrenchStampedPacker(frame)
+        self._pack_energy = PortEnergyPacker(frame, n)
+        self._msg_state = SlaveState()
+        self._msg_state.header.frame_id = frame
+        self._msg_state.mode = self.mode
+
+        # raw CDR subscriptions (msg_convert parses them). The master's F_h (/lff/slave/from_master/wrench)
+        # is not subscribed: the P-Fc slave does not use it (it is there for recorders and 4-channel use).
+        self.create_subscription(Twist, TOPICS["master_twist"], self._on_master_twist, CONTROL_SUB_QOS, raw=True)
+        self.create_subscription(PortEnergy, TOPICS["master_energy"], self._on_master_energy, CONTROL_SUB_QOS,
+                                 raw=True)
+        self._pub_command = None
+        if self.hardware:
+            self._pub_command = self.create_publisher(WrenchStamped, TOPICS["robot_command"], CONTROL_PUB_QOS)
+            self._pack_command = WrenchStampedPacker(str(v["command_frame_id"]))
+            self.create_subscription(Twist, TOPICS["robot_twist"], self._on_robot_twist, CONTROL_SUB_QOS, raw=True)
+            self.create_subscription(WrenchStamped, TOPICS["robot_wrench"], self._on_robot_wrench, CONTROL_SUB_QOS,
+                                     raw=True)
+        self.estop = EstopInterface(self, self.supervisor)
+        self._timer = self.create_timer(self.dt, self._tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        hw = (f"; robot command on {self.resolve_topic_name(TOPICS['robot_command'])}, expecting the robot wrench "
+              f"in frame {v['robot_wrench_frame_id']!r}") if self.hardware else (
+            f"; virtual slave {cfg.plant.mass_kg:g} kg, wall {cfg.wall.stiffness_N_m:g} N/m at {cfg.wall.position_m:g} m")
+        self.get_logger().info(
+            f"slave ({self.mode}): {n} DoF at {self.rate_hz:g} Hz, K_p {cfg.controller.kp_N_m:g} N/m, "
+            f"K_d {cfg.controller.kd_Ns_m:g} N s/m, TDPA {'on' if cfg.controller.tdpa else 'off'}{hw}"
+        )
+
+    # ------------------------------------------------------------------ parameters
+    def _configure_validators(self, v: Mapping[str, Any]) -> None:
+        mframe, age = str(v["safety.master_frame_id"]), float(v["safety.master_max_age_s"])
+        vmax, fmax = float(v["safety.max_velocity"]), float(v["safety.max_force"])
+        self._val["master_twist"].configure(limit=vmax)
+        self._val["master_energy"].configure(max_age_s=age, frame_id=mframe)
+        self._val["master_position"].configure(limit=float(v["safety.max_position"]))
+        self._val["robot_twist"].configure(limit=vmax)
+        self._val["robot_wrench"].configure(limit=fmax, max_age_s=float(v["safety.max_age_s"]),
+                                            frame_id=str(v["robot_wrench_frame_id"]))
+
+    def _on_params_changed(self, old: Snapshot[SlaveConfig], new: Snapshot[SlaveConfig], changed: list[str]) -> None:
+        self._configure_validators(new.values)
+        self.get_logger().info("parameters changed, applied at the next tick: "
+                               + ", ".join(f"{k}={new.values[k]!r}" for k in changed))
+
+    # ------------------------------------------------------------------ inputs
+    def _now_ns(self) -> int:
+        return time.time_ns() if self._system_time else self._ros_clock.now().nanoseconds
+
+    def _now_s(self) -> float:
+        return self._now_ns() * 1e-9
+
+    def _reject_log(self, key: str) -> None:
+        self.get_logger().warning(
+            f"rejected {self._val[key].last_reason} (total {self._val[key].rejected})", throttle_duration_sec=1.0
+        )
+
+    def _on_master_twist(self, data: bytes) -> None:
+        v = parse_twist(data, self.n_dof)
+        if self._val["master_twist"].check(v):
+            self._v_cmd = np.array(v)
+            self.supervisor.feed("master_twist", time.monotonic())
+        else:
+            self._reject_log("master_twist")
+
+    def _on_master_energy(self, data: bytes) -> None:
+        stamp, frame, seq, e_in, _e_out, x = parse_port_energy(data)
+        if seq <= self._e_seq:  # newest sample wins by seq
+            self._out_of_order += 1
+            return
+        val = self._val["master_energy"]
+        if not val.check(e_in, stamp_s=stamp, frame_id=frame, now_s=self._now_s()):
+            self._reject_log("master_energy")
+            return
+        if min(e_in, default=0.0) < 0.0:
+            val.reject("negative", "negative cumulative energy", undo_accept=True)
+            self._reject_log("master_energy")
+            return
+        if not self._val["master_position"].check(x):
+            val.accepted -= 1
+            self._reject_log("master_position")
+            return
+        self._e_seq = seq
+        self._e_m = np.array(e_in)
+        self._x_cmd = np.array(x)
+        self.supervisor.feed("master_energy", time.monotonic())
+
+    def _on_robot_twist(self, data: bytes) -> None:
+        v = parse_twist(data, self.n_dof)
+        if self._val["robot_twist"].check(v):
+            self._robot_v = np.array(v)
+            self.supervisor.feed("robot_twist", time.monotonic())
+        else:
+            self._reject_log("robot_twist")
+
+    def _on_robot_wrench(self, data: bytes) -> None:
+        stamp, frame, f = parse_wrench_stamped(data, self.n_dof)
+        if self._val["robot_wrench"].check(f, stamp_s=stamp, frame_id=frame, now_s=self._now_s()):
+            self._robot_f = np.array(f)
+            self.supervisor.feed("robot_wrench", time.monotonic())
+        else:
+            self._reject_log("robot_wrench")
+
+    # ------------------------------------------------------------------ tick
+    def _tick(self) -> None:
+        if not self.context.ok():
+            return
+        t_begin = self._stats.begin()
+        cfg = self._params.current.built
+        now = time.monotonic()
+        out = self.supervisor.update(now, cfg.safety)
+        if out.transition is not None:
+            tr = out.transition
+            log = self.get_logger().info if tr.state == ACTIVE else self.get_logger().warning
+            log(f"state {tr.previous} -> {tr.state}: {tr.reason}")
+        self._state_out = out
+
+        self.controller.energy.receive(self._e_m)
+        x_cmd = self._x_cmd                   # held when the master is silent
+        v_cmd = self._v_cmd * out.slave_fade  # -> 0 when the master is silent: the slave holds x_cmd
+        if self.hardware:
+            robot_ok = not self.supervisor.watchdog("robot_twist").expired(now, cfg.safety.input_timeout_s)
+            v_s = self._robot_v if robot_ok else self._zero
+            self._x_hw = self._x_hw + v_s * self.dt
+            x_s, f_e = self._x_hw, self._robot_f
+        else:
+            x_s, v_s = self.plant.x, self.plant.v
+            f_e = wall_force(cfg.wall, x_s, v_s)
+        ss = self.controller.step(cfg.controller, x_cmd=x_cmd, v_cmd=v_cmd, x_s=x_s, v_s=v_s, dt=self.dt)
+        f_c = ss.f_c * out.fade if out.fade < 1.0 else ss.f_c
+        if not np.all(np.isfinite(f_c)):
+            f_c = self._zero
+            self.estop.trigger("non-finite coupling force")
+        self._ticks += 1
+        try:
+            self._publish(x_cmd, x_s, v_s, f_e, f_c, ss)
+        except RCLError:
+            if self.context.ok():
+                raise
+            return
+        if self._trace is not None:
+            self._trace.record(self._t_tick, x_cmd[0], v_cmd[0], x_s[0], v_s[0], f_e[0], f_c[0], ss.w_s[0],
+                               float(ss.limited[0]), out.fade)
+        self._last = (x_cmd, x_s, v_s, f_e, f_c)
+        if not self.hardware:
+            self.plant.step(cfg.plant, f_c, f_e, self.dt)
+        self._stats.end(t_begin)
+
+    def _publish(self, x_cmd: np.ndarray, x_s: np.ndarray, v_s: np.ndarray, f_e: np.ndarray, f_c: np.ndarray,
+                 ss: Any) -> None:
+        ns = self._now_ns()
+        self._t_tick = ns * 1e-9
+        sec, nsec = divmod(ns, 1_000_000_000)
+        if self._pub_command is not None:
+            self._pub_command.publish(self._pack_command.pack(sec, nsec, f_c))
+        self._pub_twist.publish(self._pack_twist.pack(v_s))
+        wrench = self._pack_wrench
+        self._pub_wrench.publish(wrench.pack(sec, nsec, f_e))
+        self._pub_coupling.publish(wrench.pack(sec, nsec, f_c))
+        energy = self.controller.energy
+        self._pub_energy.publish(self._pack_energy.pack(sec, nsec, self._ticks, energy.e_in, energy.e_out, x_s))
+        s = self._msg_state
+        s.header.stamp.sec = sec
+        s.header.stamp.nanosec = nsec
+        s.seq = self._ticks
+        s.x_cmd = to_float_seq(x_cmd)
+        s.x_ref = to_float_seq(ss.x_ref)
+        s.position = to_float_seq(x_s)
+        s.velocity = to_float_seq(v_s)
+        s.f_c = to_float_seq(f_c)
+        s.f_e = to_float_seq(f_e)
+        s.e_obs_channel = to_float_seq(ss.w_s)
+        s.pc_active = [bool(x) for x in ss.limited]
+        self._pub_state.publish(s)
+
+    # ------------------------------------------------------------------ public API
+    @property
+    def rejected_samples(self) -> int:
+        return sum(v.rejected for v in self._val.values())
+
+    @property
+    def state(self) -> str:
+        return self._state_out.state
+
+    @property
+    def params(self) -> SlaveConfig:
+        return self._params.current.built
+
+    def enable_trace(self, max_samples: int) -> None:
+        """Record :data:`TRACE_FIELDS` per tick (axis 0; ``t`` on the node clock [s]) into a ring buffer."""
+        self._trace = Trace(TRACE_FIELDS, max_samples)
+
+    def trace(self) -> dict[str, np.ndarray]:
+        return {} if self._trace is None else self._trace.as_dict()
+
+    def stats(self) -> dict[str, Any]:
+        out = self._state_out
+        d = self._stats.as_dict()
+        d.update(
+            mode=self.mode,
+            rejected_samples=self.rejected_samples,
+            rejected_by_input={k: dict(v.reasons) for k, v in self._val.items() if v.rejected},
+            last_rejection={k: v.last_reason for k, v in self._val.items() if v.last_reason},
+            out_of_order=self._out_of_order,
+            state=out.state,
+            fault_reason=out.reason,
+            fade=out.fade,
+            link_fade=out.slave_fade,
+            transitions=self.supervisor.transitions,
+            param_rejections=self._params.rejections,
+        )
+        if self._last is not None:
+            x_cmd, x_s, v_s, f_e, f_c = self._last
+            d.update(x_cmd=float(x_cmd[0]), x_s=float(x_s[0]), f_e=float(f_e[0]), f_c=float(f_c[0]))
+        return d
+
+
+def main(args: list[str] | None = None) -> None:
+    """``lff-slave [--ros-args ...]``"""
+    run_node(SlaveNode, args)
+
+
+if __name__ == "__main__":
+    main()
