@@ -113,12 +113,6 @@ def test_master_beta_cap_and_floor() -> None:
     assert beta[0] == pytest.approx(2000.0) and f_m[0] == pytest.approx(-19.8)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="core: once W_M < 0 (cap or velocity floor), the master PC damps with beta = -W/(V^2 dt) also while "
-    "the port takes energy IN; that damping goes into E_in^M, never repays E_out^M, so it persists until E_in^S "
-    "grows (passive, but needless damping)",
-)
 def test_master_pc_does_not_damp_while_the_port_absorbs_energy() -> None:
     c = PortEnergyCounter(1)
     _master(c, -100.0, 1e-4, beta_max=1e3)  # slow output tick: W_M ends at -9.99e-6 J
@@ -238,3 +232,18 @@ def test_master_beta_bounds_and_direction(ticks, beta_max) -> None:
         f_m, beta = _master(c, f_c, v, beta_max=beta_max)
         assert 0.0 <= beta[0] <= beta_max
         assert (f_m[0] - f_c) * v >= 0.0  # beta V^2 >= 0: the added force takes energy from the device
+
+
+def test_a_bogus_energy_sample_is_rejected_and_keeps_the_pc_on() -> None:
+    # E_in^S can grow at most max_power_W * elapsed: 1e308 J after 1 ms is a corrupted packet
+    counter = PortEnergyCounter(1)
+    counter.receive(np.array([0.5]), now_s=1.0, max_power_W=1e4)
+    assert counter.e_in_remote[0] == 0.5
+    counter.receive(np.array([1e308]), now_s=1.001, max_power_W=1e4)
+    assert counter.e_in_remote[0] == 0.5 and counter.rejected == 1
+    # the PC still limits the master's output to what W_M holds (0.5 J)
+    f_m, beta = master_channel_step(counter, f_c_received=np.array([-100.0]), v_m=np.array([1.0]), c2=1.0,
+                                    tdpa=True, beta_max_Ns_m=1e6, v_floor_m_s=1e-4, dt=0.01)
+    # out energy without PC: 100 N * 1 m/s * 0.01 s = 1 J > 0.5 J -> beta = 0.5 J / (1 * 0.01) = 50 N s/m
+    assert beta[0] == pytest.approx(50.0)
+    assert counter.observer()[0] == pytest.approx(0.0, abs=1e-12)

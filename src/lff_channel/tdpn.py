@@ -28,6 +28,8 @@ class PortEnergyCounter:
     e_in: FloatArray = field(init=False)
     e_out: FloatArray = field(init=False)
     e_in_remote: FloatArray = field(init=False)
+    rejected: int = 0
+    _t_accepted: float = 0.0
 
     def __post_init__(self) -> None:
         self.reset()
@@ -36,12 +38,23 @@ class PortEnergyCounter:
         self.e_in = np.zeros(self.n_dof)
         self.e_out = np.zeros(self.n_dof)
         self.e_in_remote = np.zeros(self.n_dof)
+        self._t_accepted = 0.0
 
-    def receive(self, e_in_remote: FloatArray) -> FloatArray:
-        """Take a received remote E_in; keeps the maximum (stale or reordered samples are harmless)."""
+    def receive(self, e_in_remote: FloatArray, now_s: float = 0.0, max_power_W: float = np.inf) -> FloatArray:
+        """Take a received remote E_in; keeps the maximum (stale or reordered samples are harmless).
+
+        A sample that is not finite, has the wrong shape, or grew faster than ``max_power_W`` since the
+        last accepted sample (at ``now_s``, the receiver's clock [s]) is ignored and counted: one bogus
+        packet must not switch the passivity controller off for good.
+        """
         e = np.asarray(e_in_remote, dtype=np.float64)
         if e.shape == self.e_in_remote.shape and np.isfinite(e).all():
-            self.e_in_remote = np.maximum(self.e_in_remote, e)
+            budget = max_power_W * max(now_s - self._t_accepted, 1e-3)
+            if (e - self.e_in_remote <= budget).all():
+                self.e_in_remote = np.maximum(self.e_in_remote, e)
+                self._t_accepted = now_s
+                return self.e_in_remote
+        self.rejected += 1
         return self.e_in_remote
 
     def observer(self) -> FloatArray:

@@ -37,10 +37,13 @@ def master_channel_step(
     f_m = c2 * np.asarray(f_c_received, dtype=np.float64)
     beta = np.zeros_like(f_m)
     if tdpa:
+        # the PC only limits energy leaving the channel: this tick's output may use what W_M still holds
+        # (never less than 0: a deficit left by the beta cap is not chased while the port absorbs energy,
+        # since damping then books into E_in and cannot repay E_out)
         out_step = np.maximum(-f_m * v_m, 0.0) * dt
-        w_next = counter.observer() - out_step
+        excess = out_step - np.maximum(counter.observer(), 0.0)
         v2 = np.maximum(v_m * v_m, v_floor_m_s**2)
-        beta = np.minimum(np.maximum(np.where(w_next < 0.0, -w_next / (v2 * dt), 0.0), 0.0), beta_max_Ns_m)
+        beta = np.minimum(np.where(excess > 0.0, excess / (v2 * dt), 0.0), beta_max_Ns_m)
         f_m = f_m + beta * v_m
     counter.account(f_m * v_m, dt)
     return f_m, beta

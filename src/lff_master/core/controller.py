@@ -74,6 +74,7 @@ class MasterParams:
     alpha_rate_max_per_s: bound of |d alpha/dt| applied to the gain [1/s]; a parameter step becomes a
         ramp the model-based PC sees. Must exceed what the schedule itself produces at contact.
     force_limit_N: bound of |u| per axis [N]; force_rate_limit_N_s: bound of |du/dt| [N/s].
+    max_channel_power_W: received slave energy that grows faster than this is rejected as bogus [W].
     """
 
     schedule: GainScheduleParams = field(default_factory=GainScheduleParams)
@@ -86,6 +87,7 @@ class MasterParams:
     alpha_rate_max_per_s: float = 500.0
     force_limit_N: float = 60.0
     force_rate_limit_N_s: float = 20000.0
+    max_channel_power_W: float = 1e4
 
     def __post_init__(self) -> None:
         checks = (
@@ -214,7 +216,8 @@ class MasterController:
         alpha_dot = (alpha - self.alpha) / dt if self.ticks > 0 else np.zeros(self.n_dof)
         self.alpha = alpha
 
-        self.channel.receive(inputs.e_in_slave_received)
+        # a physical bound on how fast the slave's input energy can grow rejects bogus energy packets
+        self.channel.receive(inputs.e_in_slave_received, now_s=self.ticks * dt, max_power_W=params.max_channel_power_W)
         f_c_rx = _vector(inputs.f_c_received, self.n_dof)
         if f_c_rx is not None:
             self.f_c_held = f_c_rx.copy()
