@@ -103,7 +103,7 @@ def run_lockstep(
             seq, xm, vm, e_in = pkt.payload
             if seq > fwd_seq:
                 fwd_seq, x_cmd, v_cmd, fwd_delay = seq, xm, vm, pkt.delay
-                slave.energy.receive(e_in)
+                slave.receive_master_energy(sparams, e_in, t)
         f_e_meas = wall_force(wall_p, plant.x, plant.v)
         ss = slave.step(sparams, x_cmd=x_cmd, v_cmd=v_cmd, x_s=plant.x, v_s=plant.v, dt=dt)
         bwd.push(t, (k, ss.f_c, f_e_meas, slave.energy.e_in))

@@ -46,13 +46,15 @@ def _require(ok: bool, message: str) -> None:
 @dataclass(frozen=True)
 class SlaveControllerParams:
     """kp_N_m: position gain K_p [N/m]; kd_Ns_m: velocity gain K_d [N s/m]; tdpa: slave-side channel
-    PC on; e0_J: initial energy budget [J]; force_limit_N: bound of |F_c| [N]."""
+    PC on; e0_J: initial energy budget [J]; force_limit_N: bound of |F_c| [N]; max_channel_power_W:
+    received master energy growing faster than this is rejected as bogus [W]."""
 
     kp_N_m: float = 2500.0
     kd_Ns_m: float = 40.0
     tdpa: bool = True
     e0_J: float = 0.05
     force_limit_N: float = 200.0
+    max_channel_power_W: float = 1e4
 
     def __post_init__(self) -> None:
         for name in ("kp_N_m", "kd_Ns_m", "e0_J"):
@@ -79,6 +81,10 @@ class SlaveController:
 
     def reset(self) -> None:
         self.energy.reset()
+
+    def receive_master_energy(self, params: SlaveControllerParams, e_in_master: FloatArray, now_s: float) -> None:
+        """Take the master's E_in^M from a received packet (bogus growth beyond the power bound is ignored)."""
+        self.energy.receive(e_in_master, now_s=now_s, max_power_W=params.max_channel_power_W)
 
     def step(
         self,
