@@ -386,7 +386,7 @@ def test_hardware_refuses_wrong_frame_and_accepts_remapped_driver(run, tmp_path:
     ft_frame = values["master_controller"]["ft_frame_id"]
     slave_frame = values["slave"]["robot_wrench_frame_id"]
     remaps = ["-r", "/lff/master/ft_wrench:=/hw/ft/wrench", "-r", "/lff/master/device_twist:=/hw/device/twist",
-              "-r", "/lff/slave/driver/twist:=/hw/robot/twist", "-r", "/lff/slave/driver/wrench:=/hw/robot/wrench"]
+              "-r", "/lff/slave/robot_twist:=/hw/robot/twist", "-r", "/lff/slave/robot_wrench:=/hw/robot/wrench"]
     ctx = Context()
     rclpy.init(context=ctx, domain_id=DOMAIN_ID)
     node = rclpy.create_node("fake_driver", context=ctx)

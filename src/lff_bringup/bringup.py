@@ -82,6 +82,10 @@ def parse_args(argv: Sequence[str] | None) -> tuple[argparse.Namespace, list[str
                         help="all nodes in this process on one executor (default)")
     layout.add_argument("--isolate", dest="layout", action="store_const", const="isolate",
                         help="each node in its own process")
+    layout.add_argument("--split", dest="layout", action="store_const", const="split",
+                        help="two processes, each composing its nodes: master side | channel + slave")
+    layout.add_argument("--groups", default=None, metavar="A+B,C+D",
+                        help="custom processes: '+' joins nodes composed in one process, ',' separates processes")
     p.set_defaults(layout="compose")
     p.add_argument("--only", default=None, help="start only these sides: master, slave, channel (comma separated)")
     p.add_argument("--set", dest="sets", action="append", default=[], metavar="NODE.PARAM=VALUE",
@@ -107,6 +111,7 @@ class Plan:
     values: dict[str, dict[str, Any]]         # resolved parameters of every node of the mode
     nodes: list[G.NodeSpec]                   # nodes started here
     graph_nodes: list[G.NodeSpec]             # nodes of the whole graph (local + remote)
+    groups: list[list[G.NodeSpec]]            # processes (isolate/split/groups layouts)
     config_path: Path | None
     domain_id: int | None
     duration_s: float | None
@@ -139,6 +144,10 @@ def prepare(argv: Sequence[str] | None = None) -> Plan:
     overrides.setdefault("master_controller", {}).update(method)
     if a.mode == "hardware":
         overrides.setdefault("slave", {})["mode"] = "hardware"
+    if a.mode == "sim":
+        # bringup starts the trajectory itself once every peer (and the recorder) is connected; an
+        # explicit --set master_device_sim.trajectory.autostart=true still wins
+        overrides.setdefault("master_device_sim", {})["trajectory.autostart"] = False
     overrides = apply_sets(overrides, a.sets)
     try:
         only = [s.strip() for s in a.only.split(",") if s.strip()] if a.only else None
@@ -173,8 +182,10 @@ def prepare(argv: Sequence[str] | None = None) -> Plan:
         trajectory_s = trajectory_from_values(values["master_device_sim"]).duration_s
     if a.mode == "hardware" and a.duration is None:
         duration = None  # until Ctrl-C
-    else:
-        duration = a.duration if a.duration is not None else trajectory_s
+    elif a.duration is not None:
+        duration = a.duration
+    else:  # the trajectory starts trajectory.start_delay after bringup's start call
+        duration = (trajectory_s or 0.0) + float(values["master_device_sim"]["trajectory.start_delay"])
     recorder = ""
     if a.record is not None:
         recorder = _recorder_kind()
@@ -183,7 +194,13 @@ def prepare(argv: Sequence[str] | None = None) -> Plan:
         if a.record.exists() and (not a.record.is_dir() or any(a.record.iterdir())):
             raise ConfigError(f"--record {a.record}: exists and is not an empty directory")
     summary = (a.record / "summary.json") if a.record is not None else (a.summary or DEFAULT_SUMMARY)
-    return Plan(a, ros_args, values, nodes, graph_nodes, path, domain, duration, trajectory_s, summary,
+    try:
+        groups = G.make_groups(a.layout, nodes, a.groups)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+    if a.groups:
+        a.layout = "groups"
+    return Plan(a, ros_args, values, nodes, graph_nodes, groups, path, domain, duration, trajectory_s, summary,
                 (method["gain.schedule"], method["passivity.method"]), recorder)
 
 
@@ -266,6 +283,18 @@ class Monitor:
     def missing(self, topics: Sequence[G.KeyTopic], graph_nodes: set[str], names: Mapping[str, str]) -> list[str]:
         """Human-readable list of the key-topic endpoints not yet in the graph."""
         out = []
+        publisher_of = {self.resolve(kt.topic): kt.publisher for kt in topics if kt.publisher in graph_nodes}
+        for node in sorted(graph_nodes):
+            name = names.get(node, node)
+            try:
+                subs = self.node.get_subscriber_names_and_types_by_node(name, "/")
+            except Exception:  # noqa: BLE001  (rclpy.NodeNameNonExistentError: not discovered yet)
+                out.append(f"node {name} not discovered")
+                continue
+            for topic, _types in subs:
+                pub = publisher_of.get(topic)
+                if pub is not None and names.get(pub, pub) not in self.endpoints(topic)[0]:
+                    out.append(f"{topic}: publisher {pub} (subscribed by {name})")
         for kt in topics:
             pubs, subs = self.endpoints(kt.topic)
             if kt.publisher in graph_nodes and names.get(kt.publisher, kt.publisher) not in pubs:
@@ -274,6 +303,64 @@ class Monitor:
                 if s in graph_nodes and names.get(s, s) not in subs:
                     out.append(f"{self.resolve(kt.topic)}: subscriber {s}")
         return out
+
+    def start_trajectory(self, spin: Any, check_failure: Any, timeout_s: float = 10.0) -> None:
+        """Call the device sim's ``~/start`` (std_srvs/Trigger), bounded."""
+        from std_srvs.srv import Trigger
+
+        client = self.node.create_client(Trigger, "/master_device_sim/start")
+        try:
+            deadline = time.monotonic() + timeout_s
+            while not client.service_is_ready() and time.monotonic() < deadline:
+                spin(0.05)
+                check_failure()
+            if not client.service_is_ready():
+                raise StartupError("master_device_sim: ~/start service not available")
+            future = client.call_async(Trigger.Request())
+            while not future.done() and time.monotonic() < deadline:
+                spin(0.05)
+                check_failure()
+            if not future.done():
+                raise StartupError("master_device_sim: ~/start did not answer")
+            log(f"trajectory start requested: {future.result().message}")
+        finally:
+            self.node.destroy_client(client)
+
+    def _scan_targets(self, plan: Plan) -> float | None:
+        """Trajectory start on the header-stamp clock: the first target that moves, minus the
+        trajectory's initial rest (one tick exact). Scans only messages not seen yet."""
+        if getattr(self, "_t_traj0", None) is not None:
+            return self._t_traj0
+        buf = self.buffers.get(G.T_TARGET)
+        if not buf:
+            return None
+        from rclpy.serialization import deserialize_message
+
+        from lff_interfaces.msg import OperatorTarget
+        from lff_master.params import trajectory_from_values
+
+        i = getattr(self, "_scan_i", 0)
+        n = len(buf)
+        while i < n:
+            m = deserialize_message(buf[i], OperatorTarget)
+            i += 1
+            if m.velocity != 0.0 or m.position != 0.0:
+                dt = 1.0 / float(plan.values["master_device_sim"]["rate_hz"])
+                rest = trajectory_from_values(plan.values["master_device_sim"]).start_rest_s
+                self._t_traj0 = m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 - rest - dt
+                break
+        self._scan_i = i
+        return getattr(self, "_t_traj0", None)
+
+    def trajectory_window(self, plan: Plan) -> tuple[float, float] | None:
+        t0 = self._scan_targets(plan)
+        return None if t0 is None else (t0, t0 + float(plan.trajectory_s or math.inf))
+
+    def trajectory_finished(self, plan: Plan) -> bool:
+        if plan.args.duration is not None or plan.trajectory_s is None:
+            return False
+        w = self.trajectory_window(plan)
+        return w is not None and time.time() >= w[1] + 0.05
 
     def decoded(self, topic: str) -> list[Any]:
         from rclpy.serialization import deserialize_message
@@ -299,13 +386,15 @@ def _interp(t_src: Any, y: Any, t: Any) -> Any:
 
 
 def live_metrics(values: Mapping[str, Mapping[str, Any]], master: Mapping[str, Any], slave: Mapping[str, Any],
-                 device: Mapping[str, Any] | None, method: str) -> dict[str, Any]:
+                 device: Mapping[str, Any] | None, method: str,
+                 window: tuple[float, float] | None = None) -> dict[str, Any]:
     """The lockstep metrics (``lockstep.compute_run_metrics`` -> ``metrics.summarize``) of a live run.
 
     All series are put on the master controller's tick times (the loop that decides the force), the
     other nodes' samples interpolated at those times (linear; phase: nearest). ``master``: t, f_h,
     alpha, alpha_dot, gamma, f_m, v_m, x_m; ``slave``: t, x_s, f_e, f_c; ``device`` (sim): t, x_m,
-    phase_contact (or x_d). Times must share one clock base.
+    phase_contact (or x_d). Times must share one clock base. ``window``: (start, end) on that clock,
+    the trajectory's span (the offline run starts at the trajectory's t = 0 too); samples outside are cut.
     """
     import numpy as np
 
@@ -333,6 +422,9 @@ def live_metrics(values: Mapping[str, Mapping[str, Any]], master: Mapping[str, A
             s["phase_contact"] = np.asarray(device["phase_contact"], dtype=float)[do][idx]
     # Samples outside the slave's time span cannot be interpolated honestly: cut them.
     keep = (t >= ts.min()) & (t <= ts.max()) if ts.size else np.ones(t.size, bool)
+    if window is not None:
+        keep &= (t >= window[0]) & (t < window[1])
+        s["t"] = t - window[0]
     s = {k: np.asarray(v)[keep] for k, v in s.items()}
     vals = {k: dict(v) for k, v in values.items()}
     vals.setdefault("master_controller", {})["passivity.method"] = method
@@ -503,7 +595,7 @@ def _run_loop(state: RunState, spin: Any, check_failure: Any, finished: Any) -> 
         elapsed = time.monotonic() - state.t_run
         if finished():
             break
-        if plan.duration_s is not None and elapsed >= plan.duration_s + (0.5 if plan.args.duration is None else 0.0):
+        if plan.duration_s is not None and elapsed >= plan.duration_s + (1.0 if plan.args.duration is None else 0.0):
             break
     state.t_end = time.monotonic()
     state.status = f"stopped by {state.stop.signal_name}" if state.stop.is_set() else "completed"
@@ -543,7 +635,7 @@ def run_compose(state: RunState) -> int:
         if plan.args.mode == "hardware" and not state.stop.is_set():
             hardware_check(state, mon, spin)
         device = nodes.get("master_device_sim")
-        if device is not None and hasattr(device, "start"):
+        if device is not None and not state.stop.is_set():
             device.start()
         cpu_run0 = G.cpu_seconds()
         if not state.stop.is_set():
@@ -569,7 +661,7 @@ def run_compose(state: RunState) -> int:
             if st:
                 st.setdefault("rate_hz", _rate(st, elapsed))
                 state.node_stats[name] = st
-        if want_traces and not state.startup_error:
+        if want_traces and not state.failure:
             try:
                 state.metrics = _compose_metrics(plan, nodes)
             except Exception as exc:  # noqa: BLE001
@@ -602,11 +694,20 @@ def _spin_for(cg: G.ComposedGraph, timeout: float) -> None:
 
 
 def _compose_metrics(plan: Plan, nodes: Mapping[str, Any]) -> dict[str, Any] | None:
+    import numpy as np
+
     m, s, d = nodes.get("master_controller"), nodes.get("slave"), nodes.get("master_device_sim")
     if m is None or s is None or not hasattr(m, "trace") or not hasattr(s, "trace"):
         return None
-    return live_metrics(plan.values, m.trace(), s.trace(), d.trace() if d is not None and hasattr(d, "trace") else None,
-                        plan.method[1])
+    dtr = d.trace() if d is not None and hasattr(d, "trace") else None
+    window = None
+    if dtr is not None and "t_traj" in dtr and len(dtr["t"]):
+        # the trajectory's span on the node clock: from t_traj = 0 to its end (or the stop)
+        ok = np.isfinite(dtr["t_traj"])
+        if ok.any():
+            t0 = float(dtr["t"][ok][0] - dtr["t_traj"][ok][0])
+            window = (t0, t0 + float(plan.trajectory_s or np.inf))
+    return live_metrics(plan.values, m.trace(), s.trace(), dtr, plan.method[1], window)
 
 
 def _recorder_params(plan: Plan, Parameter: Any) -> list[Any]:
@@ -678,38 +779,53 @@ def run_isolate(state: RunState) -> int:
     def check_failure() -> None:
         for child in sup.poll():
             tail = child.tail(12)
-            raise G.NodeFailure(child.name, f"process {child.pid} {child.exit_reason}" + (f"; last output:\n{tail}" if tail else ""))
+            node, reason = child.name, f"process {child.pid} {child.exit_reason}"
+            status = Path(tmp.name) / f"{child.name}.status.json"
+            if status.is_file():  # the runner named the node (a group process hosts several)
+                try:
+                    st = json.loads(status.read_text())
+                    node, reason = st.get("node", node), f"{st.get('reason', '')} (process {child.pid} {child.exit_reason})"
+                except ValueError:
+                    pass
+            raise G.NodeFailure(node, reason + (f"; last output:\n{tail}" if tail else ""))
 
-    def start(spec: G.NodeSpec, values: Mapping[str, Any] | None) -> None:
-        params = Path(tmp.name) / f"{spec.name}.yaml"
-        changed = G.changed_values(spec.key, values or {})
-        params.write_text(to_ros_yaml({spec.name: changed}) if changed else "{}\n")
-        stats = Path(tmp.name) / f"{spec.name}.stats.json"
-        cmd = [sys.executable, "-m", "lff_bringup.graph", "run", spec.key, "--name", spec.name,
-               "--stats-out", str(stats), "--executor", plan.args.executor,
-               "--ros-args", "-r", f"__node:={spec.name}"]
+    def start(group: Sequence[G.NodeSpec]) -> None:
+        label = "+".join(spec.name for spec in group)
+        params = Path(tmp.name) / f"{label}.yaml"
+        changed = {spec.name: G.changed_values(spec.key, plan.values.get(spec.key, {})) for spec in group}
+        changed = {k: v for k, v in changed.items() if v}
+        if changed:
+            params.write_text(to_ros_yaml(changed))
+        stats = Path(tmp.name) / f"{label}.stats.json"
+        cmd = [sys.executable, "-m", "lff_bringup.graph", "run", ",".join(spec.key for spec in group),
+               "--stats-out", str(stats), "--status-out", str(Path(tmp.name) / f"{label}.status.json"),
+               "--executor", plan.args.executor, "--ros-args"]
+        if len(group) == 1:
+            cmd += ["-r", f"__node:={group[0].name}"]
         if changed:
             cmd += ["--params-file", str(params)]
-        if spec is G.RECORDER:
+        if any(spec is G.RECORDER for spec in group):
             cmd += ["-p", f"bag:={plan.args.record.resolve()}"]
         cmd += plan.ros_args
-        child = sup.start(spec.name, cmd, env, stats_path=stats)
-        log(f"started {spec.name} (pid {child.pid})")
+        child = sup.start(label, cmd, env, stats_path=stats)
+        log(f"started {label} (pid {child.pid})")
 
     try:
         if plan.recorder:
-            start(G.RECORDER, None)
-        for spec in sorted(plan.nodes, key=lambda s: ["slave", "channel", "master_controller", "master_device_sim"].index(s.name)):
-            start(spec, plan.values[spec.key])
+            start([G.RECORDER])
+        for group in plan.groups:
+            start(group)
         _wait_matched(state, mon, spin, check_failure)
         if plan.args.mode == "hardware" and not state.stop.is_set():
             hardware_check(state, mon, spin)
+        if any(n.name == "master_device_sim" for n in plan.nodes) and not state.stop.is_set():
+            mon.start_trajectory(spin, check_failure)
         for child in sup.children.values():
             state.extra.setdefault("cpu0", {})[child.name] = G.cpu_seconds(child.pid)
         t_cpu = time.monotonic()
         cpu_self = G.cpu_seconds()
         if not state.stop.is_set():
-            _run_loop(state, spin, check_failure, lambda: _target_finished(mon, plan))
+            _run_loop(state, spin, check_failure, lambda: mon.trajectory_finished(plan))
         run_s = max(1e-9, time.monotonic() - t_cpu)
         for child in sup.children.values():
             c0 = state.extra["cpu0"].get(child.name, math.nan)
@@ -742,15 +858,18 @@ def run_isolate(state: RunState) -> int:
                     st = json.loads(child.stats_path.read_text())
                 except ValueError:
                     st = {}
-                if st:
-                    st.setdefault("rate_hz", _rate(st, elapsed))
-                    state.node_stats[child.name] = st
+                for name, node_st in (st or {}).items():
+                    if isinstance(node_st, Mapping) and node_st:
+                        node_st = dict(node_st)
+                        node_st.setdefault("rate_hz", _rate(node_st, elapsed))
+                        state.node_stats[name] = node_st
             state.extra.setdefault("exits", {})[child.name] = child.exit_reason
-        if want_traces and not state.startup_error:
+        if want_traces and not state.failure:
             try:
                 spin(0.05)
                 master, slave, device = traces_from_topics(mon)
-                state.metrics = live_metrics(plan.values, master, slave, device, plan.method[1]) if master["t"].size else None
+                window = mon.trajectory_window(plan)
+                state.metrics = live_metrics(plan.values, master, slave, device, plan.method[1], window) if master["t"].size else None
             except Exception as exc:  # noqa: BLE001
                 state.metrics = {"error": f"{type(exc).__name__}: {exc}"}
         executor.shutdown()
@@ -765,16 +884,6 @@ def run_isolate(state: RunState) -> int:
             state.extra["log_dir"] = str(keep)
         tmp.cleanup()
     return code
-
-
-def _target_finished(mon: Monitor, plan: Plan) -> bool:
-    """Isolate: the trajectory is over when the operator target has been published for its duration."""
-    buf = mon.buffers.get(G.T_TARGET)
-    if not buf or plan.trajectory_s is None or plan.args.duration is not None:
-        return False
-    mon._target_count = getattr(mon, "_target_count", 0)  # noqa: SLF001
-    rate = float(plan.values["master_device_sim"]["rate_hz"])
-    return len(buf) >= int(plan.trajectory_s * rate)
 
 
 # ------------------------------------------------------------------------------------------- hardware check
@@ -898,7 +1007,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     log(f"{plan.args.mode} / {plan.args.layout} / method {plan.method[0]}/{plan.method[1]} / nodes "
         f"{', '.join(n.name for n in plan.nodes)}" + (f" / recording to {plan.args.record}" if plan.args.record else ""))
     try:
-        code = run_compose(state) if plan.args.layout == "compose" else run_isolate(state)
+        code = run_compose(state) if plan.args.layout == "compose" else run_isolate(state)  # isolate/split/groups
     finally:
         stop.restore()
     summary = build_summary(state)

@@ -131,6 +131,41 @@ def nodes_for(mode: str, only: Iterable[str] | None = None) -> list[NodeSpec]:
     return [s for s in NODES.values() if s.side in sides and not (s.sim_only and mode != "sim")]
 
 
+# Start order (downstream first; the device sim, which drives the trajectory, last).
+START_ORDER = ("slave", "channel", "master_controller", "master_device_sim")
+# --split: two processes on a 2-core machine, each composing its share on one EventsExecutor (balanced
+# by the measured per-node cost: device sim + controller | channel + slave).
+SPLIT_GROUPS = (("master_device_sim", "master_controller"), ("channel", "slave"))
+
+
+def make_groups(layout: str, nodes: Sequence[NodeSpec], spec: str | None = None) -> list[list[NodeSpec]]:
+    """Processes of a layout: compose -> [], isolate -> one per node, split -> SPLIT_GROUPS, or ``spec``
+    ("a+b,c+d"). Every started node is in exactly one group; groups are in start order."""
+    by_name = {n.name: n for n in nodes}
+    if spec:
+        groups = [[x.strip() for x in part.split("+") if x.strip()] for part in spec.split(",") if part.strip()]
+        flat = [x for g in groups for x in g]
+        unknown = [x for x in flat if x not in by_name]
+        if unknown:
+            raise ValueError(f"--groups: {', '.join(unknown)} not started here (nodes: {', '.join(by_name)})")
+        dup = {x for x in flat if flat.count(x) > 1}
+        if dup:
+            raise ValueError(f"--groups: {', '.join(sorted(dup))} in more than one group")
+        groups += [[x] for x in by_name if x not in flat]
+    elif layout == "compose":
+        return []
+    elif layout == "isolate":
+        groups = [[x] for x in by_name]
+    elif layout == "split":
+        groups = [[x for x in g if x in by_name] for g in SPLIT_GROUPS]
+        groups = [g for g in groups if g]
+    else:
+        raise ValueError(f"unknown layout {layout!r}")
+    key = lambda name: START_ORDER.index(name) if name in START_ORDER else -1  # noqa: E731
+    out = [[by_name[x] for x in sorted(g, key=key)] for g in groups]
+    return sorted(out, key=lambda g: min(key(s.name) for s in g))
+
+
 # ------------------------------------------------------------------------------------------- topics
 # Default topic names (before remapping). The channel's are its own defaults; the nodes' are their
 # documented defaults. Each key topic has the node that publishes it and the nodes that subscribe it:
@@ -141,9 +176,9 @@ T_CMD = "/lff/master/force_command"       # WrenchStamped actuator command (to d
 T_MASTER_STATE = "/lff/master/state"      # lff_interfaces/MasterState
 T_SLAVE_STATE = "/lff/slave/state"        # lff_interfaces/SlaveState
 T_TARGET = "/lff/operator/target"         # lff_interfaces/OperatorTarget (sim only)
-T_SLAVE_CMD = "/lff/slave/driver/command"  # WrenchStamped coupling force to the slave robot driver (hardware)
-T_SLAVE_TWIST = "/lff/slave/driver/twist"  # Twist of the slave robot (hardware)
-T_SLAVE_WRENCH = "/lff/slave/driver/wrench"  # WrenchStamped measured F_e at the slave F/T sensor (hardware)
+T_SLAVE_CMD = "/lff/slave/command_wrench"  # WrenchStamped coupling force to the slave robot driver (hardware)
+T_SLAVE_TWIST = "/lff/slave/robot_twist"  # Twist of the slave robot (hardware)
+T_SLAVE_WRENCH = "/lff/slave/robot_wrench"  # WrenchStamped measured F_e at the slave F/T sensor (hardware)
 
 
 @dataclass(frozen=True)
@@ -153,8 +188,8 @@ class KeyTopic:
     subscribers: tuple[str, ...]
 
 
-# Channel outputs each node must subscribe before a run (the data its control law needs; the master does
-# not use the slave's twist).
+# Channel outputs each node must subscribe before a run (the data its control law cannot do without).
+# Anything else a node subscribes is checked from the graph: its publisher must be there too.
 CHANNEL_CONSUMERS = {
     "/lff/slave/from_master/twist": ("slave",),
     "/lff/slave/from_master/energy": ("slave",),
@@ -475,22 +510,42 @@ def _install_stop_flag() -> threading.Event:
 
 
 def run_node(argv: Sequence[str] | None = None) -> int:
-    """``python -m lff_bringup.graph run NODE [--name N] [--stats-out F] [--trace-out F] [--executor K]
-    [--ros-args ...]``: one node alone; returns the exit code (0 clean stop)."""
+    """``python -m lff_bringup.graph run NODE[,NODE...] [--stats-out F] [--status-out F] [--trace-out F]
+    [--executor K] [--ros-args ...]``: one node (isolate) or a group of nodes (split) on one executor in
+    this process; returns the exit code (0 clean stop, EXIT_CALLBACK_ERROR, EXIT_STARTUP_ERROR).
+
+    ``--stats-out``: ``{node: stats()}`` as JSON at exit. ``--status-out``: ``{"node": ..., "reason": ...}``
+    when a node failed, so the supervisor can name the node inside a group. ``--trace-out``: the nodes'
+    ``trace()`` as one .npz (keys ``node/field``)."""
     argv = list(sys.argv[1:] if argv is None else argv)
     ros_args: list[str] = []
     if "--ros-args" in argv:
         i = argv.index("--ros-args")
         argv, ros_args = argv[:i], argv[i:]
     p = argparse.ArgumentParser(prog="python -m lff_bringup.graph run")
-    p.add_argument("node", choices=sorted([*NODES, RECORDER.name]))
-    p.add_argument("--name", default=None)
-    p.add_argument("--stats-out", type=Path, default=None, help="write the node's stats() as JSON at exit")
-    p.add_argument("--trace-out", type=Path, default=None, help="enable_trace() and write trace() as .npz at exit")
+    p.add_argument("nodes", help="node name(s), comma separated: " + ", ".join([*NODES, RECORDER.name]))
+    p.add_argument("--name", default=None, help="node name (one node only; default: the table's)")
+    p.add_argument("--stats-out", type=Path, default=None)
+    p.add_argument("--status-out", type=Path, default=None)
+    p.add_argument("--trace-out", type=Path, default=None)
     p.add_argument("--trace-samples", type=int, default=200_000)
     p.add_argument("--executor", default="events", choices=("events", "single"))
     a = p.parse_args(argv)
-    spec = RECORDER if a.node == RECORDER.name else NODES[a.node]
+    table = {**NODES, RECORDER.name: RECORDER}
+    names = [n.strip() for n in a.nodes.split(",") if n.strip()]
+    bad = [n for n in names if n not in table]
+    if bad or not names:
+        p.error(f"unknown node(s) {bad}; known: {', '.join(table)}")
+    if a.name and len(names) > 1:
+        p.error("--name is for one node only")
+
+    def status(node: str, reason: str) -> None:
+        print(f"[lff-node] {node}: {reason}", file=sys.stderr, flush=True)
+        if a.status_out is not None:
+            try:
+                a.status_out.write_text(json.dumps({"node": node, "reason": reason}))
+            except OSError:
+                pass
 
     stop = _install_stop_flag()
     import rclpy
@@ -498,24 +553,25 @@ def run_node(argv: Sequence[str] | None = None) -> int:
     from rclpy.signals import SignalHandlerOptions
 
     rclpy.init(args=["lff_node", *ros_args], signal_handler_options=SignalHandlerOptions.NO)
-    node = None
+    nodes: dict[str, Any] = {}
     executor = None
     code = 0
     try:
-        try:
-            cls = load_class(spec)
-            kwargs = {"node_name": a.name} if a.name else {"node_name": spec.name}
-            node = cls(**kwargs)
-        except Exception:
-            traceback.print_exc()
-            print(f"[lff-node] {spec.name}: construction failed", file=sys.stderr, flush=True)
-            return EXIT_STARTUP_ERROR
-        if a.trace_out is not None and hasattr(node, "enable_trace"):
-            node.enable_trace(a.trace_samples)
-        name = node.get_name()
-        arm_fault(node, name)
+        for name in names:
+            spec = table[name]
+            try:
+                node = load_class(spec)(node_name=a.name or spec.name)
+            except Exception as exc:  # noqa: BLE001
+                traceback.print_exc()
+                status(a.name or spec.name, f"construction failed: {type(exc).__name__}: {exc}")
+                return EXIT_STARTUP_ERROR
+            nodes[node.get_name()] = node
+            if a.trace_out is not None and hasattr(node, "enable_trace"):
+                node.enable_trace(a.trace_samples)
+            arm_fault(node, node.get_name())
         executor = make_executor(a.executor, rclpy.get_default_context())
-        executor.add_node(node)
+        for node in nodes.values():
+            executor.add_node(node)
         while rclpy.ok() and not stop.is_set():
             try:
                 executor.spin_once(timeout_sec=0.1)
@@ -523,27 +579,31 @@ def run_node(argv: Sequence[str] | None = None) -> int:
                 break
             except Exception as exc:  # noqa: BLE001
                 traceback.print_exc()
-                print(f"[lff-node] {name}: callback raised {type(exc).__name__}: {exc}", file=sys.stderr, flush=True)
+                who = node_of_exception(exc, nodes) or (next(iter(nodes)) if len(nodes) == 1 else "unknown node")
+                status(who, f"callback raised {type(exc).__name__}: {exc}")
                 code = EXIT_CALLBACK_ERROR
                 break
     finally:
-        if node is not None:
-            if a.stats_out is not None:
-                try:
-                    a.stats_out.write_text(json.dumps(jsonable(node_stats(node))))
-                except OSError:
-                    pass
-            if a.trace_out is not None and hasattr(node, "trace"):
-                try:
-                    import numpy as np
+        if a.stats_out is not None and nodes:
+            try:
+                a.stats_out.write_text(json.dumps(jsonable({n: node_stats(x) for n, x in nodes.items()})))
+            except OSError:
+                pass
+        if a.trace_out is not None and nodes:
+            try:
+                import numpy as np
 
-                    np.savez(a.trace_out, **node.trace())
-                except Exception:  # noqa: BLE001
-                    traceback.print_exc()
+                np.savez(a.trace_out, **{f"{n}/{k}": v for n, x in nodes.items() if hasattr(x, "trace")
+                                         for k, v in x.trace().items()})
+            except Exception:  # noqa: BLE001
+                traceback.print_exc()
         if executor is not None:
             executor.shutdown()
-        if node is not None:
-            node.destroy_node()
+        for node in reversed(list(nodes.values())):
+            try:
+                node.destroy_node()
+            except Exception:  # noqa: BLE001
+                traceback.print_exc()
         rclpy.try_shutdown()
     return code
 
