@@ -273,8 +273,11 @@ class MasterControllerNode(Node):
         out = self.supervisor.update(now, cfg.safety)
         if out.transition is not None:
             tr = out.transition
-            log = self.get_logger().info if tr.state == ACTIVE else self.get_logger().warning
-            log(f"state {tr.previous} -> {tr.state}: {tr.reason}")
+            # one call site per severity (rclpy refuses a severity change at the same call site)
+            if tr.state == ACTIVE:
+                self.get_logger().info(f"state {tr.previous} -> {tr.state}: {tr.reason}")
+            else:
+                self.get_logger().warning(f"state {tr.previous} -> {tr.state}: {tr.reason}")
         self._state_out = out
 
         f_h_raw = self._ft if self._ft_new else None
