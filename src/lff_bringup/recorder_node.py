@@ -135,6 +135,7 @@ class RecorderNode(Node):
         self._closed = False
         self._stop = threading.Event()
         self.max_queue = 0
+        self._received = [0]  # messages taken by the subscriptions (executor thread only)
         self.writer_cpu_s = 0.0
 
         # the parameter snapshots: a channel written directly (not subscribed) and a latched publisher
@@ -335,10 +336,12 @@ class RecorderNode(Node):
             return
         append = self._queue.append
         now = self._now_ns
+        received = self._received
 
         def callback(data: bytes, _cid: int = cid, _append: Callable[[Any], None] = append,
-                     _now: Callable[[], int] = now) -> None:
+                     _now: Callable[[], int] = now, _rx: list[int] = received) -> None:
             _append((_cid, _now(), data))
+            _rx[0] += 1
 
         self._subs[topic] = self.create_subscription(msg_type, topic, callback, qos, raw=True)
         self._pub_counts[topic] = len(infos)
@@ -375,6 +378,23 @@ class RecorderNode(Node):
             time.sleep(0)  # let the executor thread (and composed nodes) have the GIL
 
     # ---------------------------------------------------------------- status / end
+    @property
+    def received(self) -> int:
+        """Messages taken from DDS so far (all topics)."""
+        return self._received[0]
+
+    def drain(self, executor: Any, *, quiet_s: float = 0.1, max_s: float = 2.0) -> None:
+        """Before :meth:`close`: spin ``executor`` until no message arrived for ``quiet_s`` (at most
+        ``max_s``), so what DDS already holds for the subscriptions is taken, not dropped with them."""
+        deadline = time.monotonic() + max_s
+        last = self.received
+        quiet_until = time.monotonic() + quiet_s
+        while time.monotonic() < min(deadline, quiet_until):
+            executor.spin_once(timeout_sec=0.02)
+            if self.received != last:
+                last = self.received
+                quiet_until = time.monotonic() + quiet_s
+
     @property
     def recorded_topics(self) -> list[str]:
         """Topics subscribed so far."""
@@ -458,6 +478,8 @@ def run(node_factory: Callable[[], RecorderNode], args: list[str] | None = None)
         executor.add_node(node)
         while rclpy.ok() and not stop.is_set():
             executor.spin_once(timeout_sec=0.1)
+        if rclpy.ok():
+            node.drain(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
