@@ -348,19 +348,35 @@ class Monitor:
                 dt = 1.0 / float(plan.values["master_device_sim"]["rate_hz"])
                 rest = trajectory_from_values(plan.values["master_device_sim"]).start_rest_s
                 self._t_traj0 = m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 - rest - dt
+                # one target per device tick: the trajectory ends this many messages later
+                self._end_index = i - 1 + int(round(((plan.trajectory_s or 0.0) - rest) / dt)) - 1
                 break
         self._scan_i = i
         return getattr(self, "_t_traj0", None)
 
     def trajectory_window(self, plan: Plan) -> tuple[float, float] | None:
         t0 = self._scan_targets(plan)
-        return None if t0 is None else (t0, t0 + float(plan.trajectory_s or math.inf))
+        if t0 is None:
+            return None
+        buf = self.buffers.get(G.T_TARGET) or []
+        end = getattr(self, "_end_index", None)
+        if end is not None and 0 <= end < len(buf):
+            from rclpy.serialization import deserialize_message
+
+            from lff_interfaces.msg import OperatorTarget
+
+            m = deserialize_message(buf[end], OperatorTarget)
+            dt = 1.0 / float(plan.values["master_device_sim"]["rate_hz"])
+            return t0, m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 + dt
+        return t0, t0 + float(plan.trajectory_s or math.inf)
 
     def trajectory_finished(self, plan: Plan) -> bool:
         if plan.args.duration is not None or plan.trajectory_s is None:
             return False
-        w = self.trajectory_window(plan)
-        return w is not None and time.time() >= w[1] + 0.05
+        if self._scan_targets(plan) is None:
+            return False
+        end = getattr(self, "_end_index", None)
+        return end is not None and len(self.buffers.get(G.T_TARGET) or []) > end
 
     def decoded(self, topic: str) -> list[Any]:
         from rclpy.serialization import deserialize_message
@@ -595,7 +611,10 @@ def _run_loop(state: RunState, spin: Any, check_failure: Any, finished: Any) -> 
         elapsed = time.monotonic() - state.t_run
         if finished():
             break
-        if plan.duration_s is not None and elapsed >= plan.duration_s + (1.0 if plan.args.duration is None else 0.0):
+        # --duration is exact; the trajectory's own end is awaited (it runs in device ticks, slower than
+        # the wall clock when ticks are late), the wall-clock bound is only a fallback
+        if plan.duration_s is not None and elapsed >= (plan.duration_s if plan.args.duration is not None
+                                                       else 1.5 * plan.duration_s + 5.0):
             break
     state.t_end = time.monotonic()
     state.status = f"stopped by {state.stop.signal_name}" if state.stop.is_set() else "completed"
@@ -703,10 +722,13 @@ def _compose_metrics(plan: Plan, nodes: Mapping[str, Any]) -> dict[str, Any] | N
     window = None
     if dtr is not None and "t_traj" in dtr and len(dtr["t"]):
         # the trajectory's span on the node clock: from t_traj = 0 to its end (or the stop)
-        ok = np.isfinite(dtr["t_traj"])
-        if ok.any():
-            t0 = float(dtr["t"][ok][0] - dtr["t_traj"][ok][0])
-            window = (t0, t0 + float(plan.trajectory_s or np.inf))
+        # (the trajectory runs in device ticks: when ticks are late its wall-clock span is longer)
+        tt = dtr["t_traj"]
+        inside = np.isfinite(tt) & (tt < float(plan.trajectory_s or np.inf))
+        if inside.any():
+            t_in = dtr["t"][inside]
+            dt = 1.0 / float(plan.values["master_device_sim"]["rate_hz"])
+            window = (float(t_in[0] - tt[inside][0]), float(t_in[-1] + dt))
     return live_metrics(plan.values, m.trace(), s.trace(), dtr, plan.method[1], window)
 
 
