@@ -368,12 +368,12 @@ def load_run(bag: str | Path, *, remap: Mapping[str, str] | None = None, dof: in
         device_source = ("master_controller passivity.model_mass/model_damping (no Coulomb)"
                          if "master_controller" in rec_values else "declared defaults, Coulomb 0 (no parameters recorded)")
     method = str(mc.get("passivity.method", ""))
-    if "master_controller" not in rec_values:
+    if "master_controller" not in rec_values:  # not the declared default: what the controller reported
+        method = "unknown"
         states = ms.get("passivity_method") if ms is not None else None
         if states is not None and len(states):
             vals, counts = np.unique(np.asarray(states).astype(str), return_counts=True)
-            method = str(vals[int(np.argmax(counts))])
-    method = method or "none"
+            method = str(vals[int(np.argmax(counts))]) or "unknown"
     mc["passivity.method"] = method
 
     wall = None
