@@ -153,26 +153,40 @@ class EstopInterface:
 
 def run_node(factory: Callable[[], Any], args: list[str] | None = None) -> None:
     """``main()`` of a node module: rclpy.init, the node, an EventsExecutor spun with ``spin_once`` (its
-    ``spin()`` ignores SIGINT, PLATFORM.md), Ctrl-C / external shutdown handled as in Jazzy's
+    ``spin()`` ignores SIGINT, PLATFORM.md), Ctrl-C / SIGTERM / external shutdown handled as in Jazzy's
     demo_nodes_py, node destroyed and rclpy shut down in ``finally``. ``--ros-args`` (remaps, params
-    files, ``--log-level``, ``--enclave``) are rclpy's."""
+    files, ``--log-level``, ``--enclave``) are rclpy's.
+
+    SIGINT/SIGTERM set a stop flag that the spin loop checks (at most 0.1 s later) instead of rclpy's own
+    handler shutting the context down from its signal thread while a 1 kHz callback runs: that race made
+    publishers fail mid-tick ("publisher's context is invalid") and once left a node hanging on exit.
+    """
+    import signal
+    import threading
+
     import rclpy
     from rclpy.executors import ExternalShutdownException
     from rclpy.experimental import EventsExecutor
+    from rclpy.signals import SignalHandlerOptions
 
-    rclpy.init(args=args)
+    stop = threading.Event()
+    previous: dict[int, Any] = {}
+    if threading.current_thread() is threading.main_thread():
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            previous[signum] = signal.signal(signum, lambda *_: stop.set())
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     executor = None
     try:
         node = factory()
         executor = EventsExecutor()
         executor.add_node(node)
-        while rclpy.ok():
+        while rclpy.ok() and not stop.is_set():
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception:
-        # a callback that raced the SIGINT handler's context shutdown: a clean stop, not a crash
+        # a callback that raced an external context shutdown: a clean stop, not a crash
         if rclpy.ok():
             raise
     finally:
@@ -181,3 +195,6 @@ def run_node(factory: Callable[[], Any], args: list[str] | None = None) -> None:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+
