@@ -4,7 +4,7 @@ ticks later than 1.5 ms, CPU % of one core; end to end F/T sample -> force comma
 error, lost messages; checked against the targets of issue 3 for the default layout.
 
 Run: ``make bench`` (all benchmarks) or ``.venv/bin/python benchmarks/bench_graph.py [--duration 15]
-[--layouts compose,compose+record,isolate,single]``. Results also go to results/bench/bench_graph.json.
+[--layouts compose,compose+record,isolate,split,single]``. Results also go to results/bench/bench_graph.json.
 
 How each number is measured (docs/bringup.md, "Benchmark"):
 - tick periods, late fraction, rate: each node's own ``stats()`` (perf_counter at the start of every tick),
@@ -46,6 +46,7 @@ LAYOUTS = {
     "compose": ["--compose", "--executor", "events"],
     "compose+record": ["--compose", "--executor", "events", "--record", "{record}"],
     "isolate": ["--isolate", "--executor", "events"],
+    "split": ["--split", "--executor", "events"],
     "single": ["--compose", "--executor", "single"],
 }
 TARGETS = {
@@ -91,14 +92,23 @@ class Probe:
         reliable = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE)
         best = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
         self.data: dict[str, list[tuple[float, bytes]]] = {k: [] for k in PROBE_TOPICS}
+        # reliable readers (the graph's publishers are reliable): a sample missing here is missing upstream
         for key, topic in PROBE_TOPICS.items():
             buf = self.data[key]
-            qos = reliable if key.endswith("_in") else best
+            qos = reliable
 
             def cb(raw: bytes, buf: list = buf) -> None:
                 buf.append((time.time(), raw[4:12]))
 
             self.node.create_subscription(WrenchStamped, topic, cb, qos, raw=True)
+        # the channel's own report (1 Hz): applied delay p99 per topic over each report period
+        self.channel_reports: list = []
+        try:
+            from lff_interfaces.msg import ChannelStats
+
+            self.node.create_subscription(ChannelStats, "/lff/channel/stats", self.channel_reports.append, best)
+        except ImportError:
+            pass
 
     def spin(self, seconds: float) -> None:
         from rclpy.task import Future
@@ -159,6 +169,14 @@ def probe_metrics(probe: Probe, delays_ms: dict[str, float]) -> dict[str, Any]:
         out[f"{d}_lost_probe"] = lost
         out[f"{d}_seen"] = int(in_s.size)
     out["lost_probe"] = lost_total
+    # the channel's applied delay (publish - receive inside the relay, no DDS hops): worst report p99
+    worst: dict[str, float] = {}
+    for msg in probe.channel_reports[1:]:  # the first report covers the start-up
+        for direction, conf, p99 in zip(msg.directions, msg.configured_delay, msg.measured_delay_p99):
+            if np.isfinite(p99):
+                worst[direction] = max(worst.get(direction, 0.0), abs(p99 - conf) * 1e3)
+    for direction, value in worst.items():
+        out[f"{direction}_applied_delay_error_ms_p99"] = value
     return out
 
 
@@ -229,7 +247,9 @@ def check_targets(row: dict[str, Any]) -> list[tuple[str, bool, str]]:
     jit = max(((n.get("period_ms_p99") or 99.0) - 1.0) for n in ctl) if ctl else 99.0
     out.append(("p99 period jitter <= 0.2 ms (worst node)", jit <= TARGETS["p99_jitter_ms_max"], f"{jit:.3f} ms"))
     derr = max(row.get("fwd_delay_error_ms_p99") or 99.0, row.get("bwd_delay_error_ms_p99") or 99.0)
-    out.append(("channel delay error p99 <= 0.3 ms", derr <= TARGETS["delay_error_p99_ms_max"], f"{derr:.3f} ms"))
+    out.append(("channel delay error p99 <= 0.3 ms (end to end)", derr <= TARGETS["delay_error_p99_ms_max"], f"{derr:.3f} ms"))
+    aerr = max(row.get("forward_applied_delay_error_ms_p99") or 99.0, row.get("backward_applied_delay_error_ms_p99") or 99.0)
+    out.append(("  same, applied inside the channel", aerr <= TARGETS["delay_error_p99_ms_max"], f"{aerr:.3f} ms"))
     out.append(("0 lost", row.get("lost", 1) <= TARGETS["lost_max"], str(row.get("lost"))))
     cpu = row.get("cpu_cores") or 99.0
     out.append(("whole graph <= 1.2 cores", cpu <= TARGETS["cpu_cores_max"], f"{cpu:.2f} cores"))
@@ -253,14 +273,15 @@ def print_table(rows: list[dict[str, Any]]) -> None:
                   f"{_f(x.get('period_ms_p99'), '7.3f')} {_f(x.get('period_ms_max'), '7.2f')} "
                   f"{_f(None if x.get('late_fraction') is None else 100 * x['late_fraction'], '7.3f')} {_f(cpu, '6.1f')}")
     print(f"\n{'layout':15s} {'CPU cores':>9s} {'F/T->cmd p50':>12s} {'p99':>6s} {'fwd err p50':>11s} {'p99':>6s} "
-          f"{'bwd err p50':>11s} {'p99':>6s} {'lost':>5s}")
+          f"{'bwd err p50':>11s} {'p99':>6s} {'lost':>5s} {'applied err p99 fwd/bwd':>24s}")
     for r in rows:
         if "error" in r:
             continue
         print(f"{r['layout']:15s} {_f(r.get('cpu_cores'), '9.2f')} {_f(r.get('e2e_latency_ms_p50'), '12.3f')} "
               f"{_f(r.get('e2e_latency_ms_p99'), '6.3f')} {_f(r.get('fwd_delay_error_ms_p50'), '11.3f')} "
               f"{_f(r.get('fwd_delay_error_ms_p99'), '6.3f')} {_f(r.get('bwd_delay_error_ms_p50'), '11.3f')} "
-              f"{_f(r.get('bwd_delay_error_ms_p99'), '6.3f')} {r.get('lost', '-'):>5}")
+              f"{_f(r.get('bwd_delay_error_ms_p99'), '6.3f')} {r.get('lost', '-'):>5} "
+              f"{_f(r.get('forward_applied_delay_error_ms_p99'), '11.3f')} / {_f(r.get('backward_applied_delay_error_ms_p99'), '.3f')}")
 
 
 def main() -> int:
