@@ -21,6 +21,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -324,6 +325,8 @@ def _observe_role(topics_arg: str, duration_s: float, out: str) -> int:
              "fwd_wrench": ("/lff/slave/from_master/wrench", WrenchStamped),
              "bwd_wrench": ("/lff/master/from_slave/wrench", WrenchStamped)}
     wanted = [k for k in topics_arg.split(",") if k]
+    want_metrics = "metrics" in wanted
+    wanted = [k for k in wanted if k != "metrics"]
     stop = {"flag": False}
     _signal.signal(_signal.SIGTERM, lambda *_: stop.update(flag=True))
     _signal.signal(_signal.SIGINT, lambda *_: stop.update(flag=True))
@@ -373,55 +376,98 @@ def _observe_role(topics_arg: str, duration_s: float, out: str) -> int:
                 f_e = [m.f_e[0] for m in msgs if len(m.f_e)]
                 r["peak_fe_N"] = max(f_e) if f_e else None
         res[k] = r
-    Path(out).write_text(json.dumps(res, indent=1))
+    if want_metrics:
+        res["metrics"] = _observer_metrics(bufs)
+    from lff_bringup.graph import jsonable
+
+    Path(out).write_text(json.dumps(jsonable(res), indent=1))
     ex.shutdown()
     node.destroy_node()
     ctx.try_shutdown()
     return 0
 
 
+def _observer_metrics(bufs: dict[str, list]) -> dict[str, Any]:
+    """The bringup summary's metrics computed from the observed state topics (what ``--isolate`` does;
+    ``--compose`` with the slave on another host has no slave object to take them from)."""
+    try:
+        from lff_bringup import bringup as B
+        from lff_bringup import graph as G
+        from rclpy.serialization import deserialize_message
+
+        from lff_interfaces.msg import MasterState, OperatorTarget, SlaveState
+
+        plan = B.prepare(json.loads(os.environ.get("LFF_MH_BRINGUP_ARGS", "[]")))
+        cls = {G.T_MASTER_STATE: (MasterState, "master_state"), G.T_SLAVE_STATE: (SlaveState, "slave_state"),
+               G.T_TARGET: (OperatorTarget, "target")}
+
+        class _Mon:  # the part of bringup.Monitor that traces_from_topics uses
+            @staticmethod
+            def decoded(topic):
+                c, k = cls[topic]
+                return [deserialize_message(b, c) for b in bufs.get(k, [])]
+
+        master, slave, device = B.traces_from_topics(_Mon())
+        return B.live_metrics(plan.values, master, slave, device, plan.method[1])
+    except Exception as e:  # noqa: BLE001 - reported, the test decides
+        return {"error": f"{type(e).__name__}: {e}"}
+
+
 _BRINGUP_DURATION_S = float(os.environ.get("LFF_MULTIHOST_DURATION_S", "0") or 0)  # 0: whole trajectory
 
 
-def _bringup(topo: N.Topology, ns: str, only: str, out_dir: Path, env: dict[str, str], sets: list[str],
-             layout: str = "--compose") -> N.ManagedProcess:
-    argv = [sys.executable, "-m", "lff_bringup.bringup", "--only", only, layout, "--quiet",
-            "--summary", str(out_dir / f"summary_{only.replace(',', '_')}.json"), "--match-timeout", "60"]
-    if _BRINGUP_DURATION_S > 0:
-        argv += ["--duration", repr(_BRINGUP_DURATION_S)]
+def _bringup_args(sets: list[str]) -> list[str]:
+    argv = ["--match-timeout", "60"]
     for s_ in sets:
         argv += ["--set", s_]
+    return argv
+
+
+def _bringup(topo: N.Topology, ns: str, only: str, out_dir: Path, env: dict[str, str], sets: list[str],
+             layout: str = "--compose", duration_s: float | None = None) -> N.ManagedProcess:
+    argv = [sys.executable, "-m", "lff_bringup.bringup", "--only", only, layout, "--quiet",
+            "--summary", str(out_dir / f"summary_{only.replace(',', '_')}.json"), *_bringup_args(sets)]
+    if duration_s:
+        argv += ["--duration", repr(duration_s)]
     return topo.spawn(ns, argv, name=f"bringup_{only.replace(',', '_')}", env=env, cwd=str(out_dir))
 
 
 def split_run(topo: N.Topology, ns_master: str, ns_slave: str, out_dir: Path, *, sets: list[str] = (),
-              env_extra: dict[str, str] | None = None, observe_delay: bool = True,
+              env_extra: dict[str, str] | None = None, observe_delay: bool = False,
               timeout_s: float = 240.0) -> dict[str, Any]:
     """``lff-bringup --only slave`` in ``ns_slave`` and ``--only master,channel`` in ``ns_master`` (the
     same namespace for a single-host run); observers on both sides; returns the summaries and the
     observations. Processes are stopped (process groups) before returning, also on failure."""
     out_dir.mkdir(parents=True, exist_ok=True)
     env = _child_env({"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET", **(env_extra or {})})
+    env["LFF_MH_BRINGUP_ARGS"] = json.dumps(_bringup_args(list(sets)))
     me = str(Path(__file__).resolve())
     obs_s = out_dir / "observe_slave_side.json"
     obs_m = out_dir / "observe_master_side.json"
     procs = []
     try:
-        procs.append(topo.spawn(ns_slave, [sys.executable, me, "observe",
-                                           "slave_state" + (",fwd_wrench" if observe_delay else ""),
-                                           repr(timeout_s), str(obs_s)], name="observe_s", env=env))
-        procs.append(topo.spawn(ns_master, [sys.executable, me, "observe",
-                                            "master_state" + (",bwd_wrench" if observe_delay else ""),
+        if observe_delay:  # slave side: the delay the slave sees (stamps) and its own observer, locally
+            procs.append(topo.spawn(ns_slave, [sys.executable, me, "observe", "slave_state,fwd_wrench",
+                                               repr(timeout_s), str(obs_s)], name="observe_s", env=env))
+        # master side: every MasterState, SlaveState (over the link), OperatorTarget -> observers + metrics
+        procs.append(topo.spawn(ns_master, [sys.executable, me, "observe", "master_state,slave_state,target,metrics",
                                             repr(timeout_s), str(obs_m)], name="observe_m", env=env))
-        slave = _bringup(topo, ns_slave, "slave", out_dir, env, list(sets))
-        master = _bringup(topo, ns_master, "master,channel", out_dir, env, list(sets))
+        # The slave side has no trajectory of its own (the device sim is on the other host): it gets a
+        # long, bounded duration and is stopped by SIGTERM once the master side has finished (exit 0).
+        slave = _bringup(topo, ns_slave, "slave", out_dir, env, list(sets), duration_s=timeout_s)
+        master = _bringup(topo, ns_master, "master,channel", out_dir, env, list(sets),
+                          duration_s=_BRINGUP_DURATION_S or None)
         procs += [slave, master]
         t0 = time.monotonic()
         rc_m = master.wait(timeout_s)
-        rc_s = slave.wait(max(30.0, timeout_s - (time.monotonic() - t0)))
         wall = time.monotonic() - t0
-        for p in procs[:2]:
-            p.stop(grace_s=15.0)  # SIGTERM: the observers write their JSON
+        rc_s = slave.poll()
+        if rc_s is None:
+            slave.popen.send_signal(signal.SIGTERM)
+            rc_s = slave.wait(30.0)
+        for p in procs:
+            if p is not slave and p is not master:
+                p.stop(grace_s=15.0)  # SIGTERM: the observers write their JSON
         res: dict[str, Any] = {"rc_master": rc_m, "rc_slave": rc_s, "wall_s": wall,
                                "log_master": master.log()[-4000:], "log_slave": slave.log()[-4000:]}
         for key, path in (("summary_master", out_dir / "summary_master_channel.json"),
@@ -435,14 +481,20 @@ def split_run(topo: N.Topology, ns_master: str, ns_slave: str, out_dir: Path, *,
 
 
 def _metrics(res: dict[str, Any]) -> dict[str, Any]:
+    """The master side's summary metrics; the observer's (same computation, from the state topics) when
+    the summary has none."""
     s = res.get("summary_master") or {}
-    return s.get("metrics") or {}
+    m = s.get("metrics") or {}
+    if "rmse_free_N" in m:
+        return dict(m, source="bringup summary")
+    o = (res.get("observe_master") or {}).get("metrics") or {}
+    return dict(o, source="observer (state topics)") if o else {}
 
 
 def _brief(res: dict[str, Any]) -> dict[str, Any]:
     m = _metrics(res)
     keys = ("rmse_free_N", "rmse_contact_N", "stable", "peak_fe_N", "contact_episodes", "passivity_violation_J",
-            "samples")
+            "samples", "source", "error")
     out = {k: m.get(k) for k in keys}
     sm = res.get("summary_master") or {}
     out["status"] = sm.get("status")
@@ -454,7 +506,7 @@ def _brief(res: dict[str, Any]) -> dict[str, Any]:
                       for d in ("forward", "backward")}
     for side in ("observe_master", "observe_slave"):
         o = res.get(side) or {}
-        out[side] = {k: v for k, v in o.items()}
+        out[side] = {k: v for k, v in o.items() if k != "metrics"}
     out["wall_s"] = res.get("wall_s")
     return out
 
@@ -468,7 +520,10 @@ def _assert_teleop_ok(res: dict[str, Any], label: str) -> dict[str, Any]:
     assert m["stable"], (label, m)
     assert m["contact_episodes"] >= 1 and m["peak_fe_N"] > 5.0, (label, m)
     # the channel TDPA keeps both ports passive: W_M, W_S never below -1e-9 J (every sample observed)
-    for side, key in (("observe_master", "master_state"), ("observe_slave", "slave_state")):
+    for side, key in (("observe_master", "master_state"), ("observe_master", "slave_state"),
+                      ("observe_slave", "slave_state")):
+        if side == "observe_slave" and not res.get(side):
+            continue  # not observed in this run (the master side saw every SlaveState over the link)
         o = (res[side] or {}).get(key) or {}
         assert o.get("n", 0) > 1000, (label, side, o)
         assert o["e_obs_channel_min_J"] is not None and o["e_obs_channel_min_J"] >= -1e-9, (label, side, o)
@@ -590,7 +645,7 @@ def test_split_across_delayed_lossy_link(topo, tmp_path):
     topo.nft_link(a, link.if_a, loss=0.01)
     topo.nft_link(b, link.if_b, loss=0.01)
     probe = N.measure_link(topo, link, count=1000, interval_s=0.001)
-    res = split_run(topo, a, b, tmp_path / "relay")
+    res = split_run(topo, a, b, tmp_path / "relay", observe_delay=True)
     relay = topo.stop_relay(link)
     res["link"] = {"probe": probe, "relay": {k: relay[k] for k in ("ab", "ba", "realtime")} if relay else None,
                    "nft": {"a": topo.nft_counters(a), "b": topo.nft_counters(b)}}
