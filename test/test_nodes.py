@@ -267,3 +267,144 @@ def test_node_alone_in_its_process_exits_cleanly_on_sigint(tmp_path):
         env=env, capture_output=True, timeout=30.0,
     )
     assert bad.returncode != 0 and b"wall.stiffness" in bad.stderr + bad.stdout
+
+
+def test_silent_ft_fades_the_command_within_50ms(graph):
+    ctx, ex, dev, mc, sl, probe = graph
+    assert _spin_until(ex, lambda: mc.state == "active" and mc.stats()["fade"] == 1.0, 15.0), mc.stats()
+    assert _spin_until(ex, lambda: dev.trajectory_time_s > 1.0, 10.0)  # moving: a non-zero command
+    dev._timer.cancel()  # the device stops: no F/T, no twist
+    assert _spin_until(ex, lambda: mc.state == "fault", 2.0), mc.stats()
+    assert "silent" in mc.stats()["fault_reason"]
+    assert _spin_until(ex, lambda: mc.stats()["force_command"] == 0.0, 2.0), mc.stats()
+    tr, dtr = mc.trace(), dev.trace()
+    t_last_sample = dtr["t"][-1]
+    k_fade = int(np.argmax((tr["t"] > t_last_sample) & (tr["fade"] < 1.0)))
+    k_zero = int(np.argmax((tr["t"] > t_last_sample) & (tr["force_command"] == 0.0)))
+    detect_s = tr["t"][k_fade] - t_last_sample
+    fade_s = tr["t"][k_zero] - tr["t"][k_fade]
+    assert 0.015 < detect_s < 0.2, detect_s  # 20 ms timeout (+ scheduling)
+    # fade_time_s 50 ms on the steady clock: zero at the first tick after 50 ms (a late tick on a loaded
+    # machine may come a few ms after that, but the tick before it must still be inside the 50 ms)
+    assert tr["t"][k_zero - 1] - tr["t"][k_fade] < 0.05 + 1e-3, (fade_s, tr["t"][k_zero - 1] - tr["t"][k_fade])
+    assert fade_s < 0.1, fade_s
+    assert np.all(np.isfinite(tr["force_command"]))
+
+
+def test_master_waits_for_ft_in_the_expected_frame():
+    from geometry_msgs.msg import Twist
+
+    from lff_master.master_controller_node import MasterControllerNode
+
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=DOMAIN_ID)
+    ex = EventsExecutor(context=ctx)
+    mc = probe = None
+    try:
+        mc = MasterControllerNode(context=ctx, node_name="mc_frames")
+        probe = rclpy.create_node("lff_test_frames", context=ctx)
+        ex.add_node(mc)
+        ex.add_node(probe)
+        ft = probe.create_publisher(WrenchStamped, "/lff/master/ft_wrench", CONTROL_PUB_QOS)
+        tw = probe.create_publisher(Twist, "/lff/master/device_twist", CONTROL_PUB_QOS)
+        frame = ["sensor_somewhere"]
+
+        def publish():
+            m = WrenchStamped()
+            m.header.stamp = probe.get_clock().now().to_msg()
+            m.header.frame_id = frame[0]
+            m.wrench.force.x = 1.0
+            ft.publish(m)
+            tw.publish(Twist())
+
+        probe.create_timer(0.002, publish)
+        assert _spin_until(ex, lambda: ft.get_subscription_count() > 0 and tw.get_subscription_count() > 0, 10.0)
+        assert _spin_until(ex, lambda: mc.stats()["rejected_by_input"].get("ft", {}).get("frame", 0) > 20, 5.0)
+        s = mc.stats()
+        assert s["state"] == "waiting" and "ft" in s["fault_reason"], s
+        assert "lff_handle_ft" in s["last_rejection"]["ft"]
+        frame[0] = "lff_handle_ft"
+        assert _spin_until(ex, lambda: mc.state == "ready", 5.0), mc.stats()  # no slave yet: safe fallback
+        assert "slave" in mc.stats()["fault_reason"]
+    finally:
+        ex.shutdown()
+        for n in (mc, probe):
+            if n is not None:
+                n.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+
+
+def test_slave_hardware_mode_needs_robot_inputs_in_frame():
+    from geometry_msgs.msg import Twist
+
+    from lff_interfaces.msg import PortEnergy
+    from lff_slave.slave_node import SlaveNode
+
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=DOMAIN_ID)
+    ex = EventsExecutor(context=ctx)
+    sl = probe = None
+    try:
+        sl = SlaveNode(context=ctx, node_name="slave_hw", parameter_overrides=[Parameter("mode", value="hardware")])
+        probe = rclpy.create_node("lff_test_hw", context=ctx)
+        for n in (sl, probe):
+            ex.add_node(n)
+        commands: list[WrenchStamped] = []
+        probe.create_subscription(WrenchStamped, "/lff/slave/command_wrench", commands.append, CONTROL_SUB_QOS)
+        rw = probe.create_publisher(WrenchStamped, "/lff/slave/robot_wrench", CONTROL_PUB_QOS)
+        rt = probe.create_publisher(Twist, "/lff/slave/robot_twist", CONTROL_PUB_QOS)
+        me = probe.create_publisher(PortEnergy, "/lff/slave/from_master/energy", CONTROL_PUB_QOS)
+        mt = probe.create_publisher(Twist, "/lff/slave/from_master/twist", CONTROL_PUB_QOS)
+        frame = ["wrong_frame"]
+        seq = [0]
+        master_on = [False]
+
+        def publish():
+            now = probe.get_clock().now().to_msg()
+            w = WrenchStamped()
+            w.header.stamp = now
+            w.header.frame_id = frame[0]
+            rw.publish(w)
+            rt.publish(Twist())
+            if master_on[0]:
+                seq[0] += 1
+                e = PortEnergy()
+                e.header.stamp = now
+                e.header.frame_id = "lff_master"
+                e.seq = seq[0]
+                e.energy_in = [1.0]
+                e.energy_out = [0.0]
+                e.position = [0.01]  # x_cmd 1 cm ahead of the robot
+                me.publish(e)
+                mt.publish(Twist())
+
+        probe.create_timer(0.002, publish)
+        assert _spin_until(ex, lambda: rw.get_subscription_count() > 0 and me.get_subscription_count() > 0, 10.0)
+        assert _spin_until(ex, lambda: len(commands) > 50, 10.0), "no command on /lff/slave/command_wrench"
+        assert sl.state == "waiting" and "robot_wrench" in sl.stats()["fault_reason"], sl.stats()
+        assert all(c.wrench.force.x == 0.0 for c in commands)
+        assert commands[-1].header.frame_id == "lff_slave_tool"
+        frame[0] = "lff_slave_ft"
+        assert _spin_until(ex, lambda: sl.state == "ready", 5.0), sl.stats()
+        master_on[0] = True
+        assert _spin_until(ex, lambda: sl.state == "active", 5.0), sl.stats()
+        # K_p 2500 N/m x 1 cm = 25 N toward x_cmd once the start-up ramp is through
+        assert _spin_until(ex, lambda: commands[-1].wrench.force.x > 20.0, 5.0), commands[-1].wrench.force.x
+        assert all(math.isfinite(c.wrench.force.x) and abs(c.wrench.force.x) <= 200.0 for c in commands)
+    finally:
+        ex.shutdown()
+        for n in (sl, probe):
+            if n is not None:
+                n.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+
+
+def test_config_yaml_lists_every_parameter_with_its_default():
+    from lff_bringup.config import NODE_SPECS, load_config_file
+
+    cfg = load_config_file(REPO / "config" / "lff.yaml")
+    for node in ("master_controller", "master_device_sim", "slave"):
+        specs = {s.name: s for s in NODE_SPECS[node]}
+        assert set(cfg[node]) == set(specs), (node, set(cfg[node]) ^ set(specs))
+        for name, value in cfg[node].items():
+            assert value == specs[name].default and type(value) is type(specs[name].default), (node, name, value)
