@@ -277,13 +277,13 @@ def test_compose_sim_whole_trajectory_matches_lockstep(run, tmp_path: Path) -> N
 
 
 @needs_nodes
-@pytest.mark.parametrize("layout", ["--compose", "--isolate"])
+@pytest.mark.parametrize("layout", ["--compose", "--isolate", "--split"])
 def test_sigint_stops_everything(run, tmp_path: Path, layout: str) -> None:
     b = run(layout, "--duration", "60")
     assert b.wait_line("running", 60.0), b.stderr[-4000:]
     b.snapshot()
-    if layout == "--isolate":
-        assert len(b.descendants_seen) >= 4, b.descendants_seen
+    if layout != "--compose":
+        assert len(b.descendants_seen) >= (4 if layout == "--isolate" else 2), b.descendants_seen
     time.sleep(0.5)  # let it run a few hundred ticks (not a synchronisation)
     b.proc.send_signal(signal.SIGINT)
     rc = b.wait(30.0)
@@ -321,7 +321,7 @@ def test_isolate_kill9_one_node_stops_the_rest(run, tmp_path: Path, victim: str)
 
 
 @needs_nodes
-@pytest.mark.parametrize("layout", ["--compose", "--isolate"])
+@pytest.mark.parametrize("layout", ["--compose", "--isolate", "--split"])
 def test_callback_exception_names_the_node(run, tmp_path: Path, layout: str) -> None:
     b = run(layout, "--duration", "60", LFF_BRINGUP_INJECT_FAULT="slave:1.0")
     rc = b.wait(90.0)

@@ -252,7 +252,8 @@ class Monitor:
     def __init__(self, context: Any, *, record_states: bool) -> None:
         from rclpy.node import Node
 
-        self.node = Node("lff_bringup", context=context, start_parameter_services=False)
+        # unique per process: two bringups (one per host, --only) on one domain must not share a name
+        self.node = Node(f"lff_bringup_{os.getpid()}", context=context, start_parameter_services=False)
         self.buffers: dict[str, list[bytes]] = {}
         self._subs = []
         if record_states:
@@ -1032,6 +1033,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         code = run_compose(state) if plan.args.layout == "compose" else run_isolate(state)  # isolate/split/groups
     finally:
         stop.restore()
+    if stop.is_set() and not state.failure:
+        state.status = f"stopped by {stop.signal_name}"
     summary = build_summary(state)
     try:
         write_summary(plan.summary_path, summary)
