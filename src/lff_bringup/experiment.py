@@ -233,7 +233,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         _write_csv(out / f"{name}.csv", result.series)
         if plots is not None:
             wall_pos = float(result.values["slave"]["wall.position"]) if result.values["slave"]["wall.enabled"] else None
-            plots.plot_run(result.series, f"{name}: {entry['description']}", out / f"{name}.png", wall_position_m=wall_pos)
+            plots.plot_run(result.series, f"{name}: {entry['description']}", out / f"{name}.png", wall_position=wall_pos)
     if plots is not None:
         plots.plot_fig15(results, out / "fig15.png")
     claims = check_claims(by_name)
