@@ -629,9 +629,11 @@ def run_compose(state: RunState) -> int:
     mon: Monitor | None = None
     nodes = cg.nodes
     want_traces = plan.sim and not plan.args.no_metrics
+    # a split deployment (--only) has not every trace here: use the state topics instead
+    from_topics = want_traces and not {"master_controller", "slave"} <= {n.name for n in plan.nodes}
     cpu0 = G.cpu_seconds()
     try:
-        mon = Monitor(cg.context, record_states=False)
+        mon = Monitor(cg.context, record_states=from_topics)
         cg.executor.add_node(mon.node)
         if plan.recorder == "class":
             cg.add(G.RECORDER, {}, extra_params=_recorder_params(plan, Parameter))
@@ -659,7 +661,8 @@ def run_compose(state: RunState) -> int:
             device.start()
         cpu_run0 = G.cpu_seconds()
         if not state.stop.is_set():
-            _run_loop(state, spin, check_failure, lambda: bool(getattr(device, "finished", False)))
+            _run_loop(state, spin, check_failure,
+                      (lambda: bool(device.finished)) if device is not None else (lambda: mon.trajectory_finished(plan)))
         run_s = max(1e-9, time.monotonic() - (state.t_run or time.monotonic()))
         state.cpu["bringup (all nodes)"] = (G.cpu_seconds() - cpu_run0) / run_s
         code = EXIT_OK
@@ -683,7 +686,12 @@ def run_compose(state: RunState) -> int:
                 state.node_stats[name] = st
         if want_traces and not state.failure:
             try:
-                state.metrics = _compose_metrics(plan, nodes)
+                if from_topics and mon is not None:
+                    master, slave, dev = traces_from_topics(mon)
+                    state.metrics = (live_metrics(plan.values, master, slave, dev, plan.method[1], mon.trajectory_window(plan))
+                                     if master["t"].size and slave["t"].size else None)
+                else:
+                    state.metrics = _compose_metrics(plan, nodes)
             except Exception as exc:  # noqa: BLE001
                 state.metrics = {"error": f"{type(exc).__name__}: {exc}"}
         state.extra["cpu_total_s"] = G.cpu_seconds() - cpu0
