@@ -189,3 +189,36 @@ def test_plots_tolerate_missing_series_and_nan(tmp_path) -> None:
     results = [{"case": "a", "nrmse_free": 0.3, "nrmse_contact": float("nan")},
                {"label": "b", "nrmse_free": 0.1, "nrmse_contact": 0.2, "stable": False}]
     assert plot_fig15(results, tmp_path / "f15.png").stat().st_size > 5_000
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_bag_of_a_bringup_run_gives_its_summary_metrics(tmp_path) -> None:
+    """A composed ``lff-bringup --record`` run (recorder in the graph's process: nothing lost): analysing its
+    bag reproduces the metrics bringup wrote into summary.json (same series, same window, same code)."""
+    import os
+    import subprocess
+    import sys
+
+    pytest.importorskip("rclpy")
+    env = dict(os.environ)
+    dom = env.get("ROS_DOMAIN_ID", "")
+    domain = dom if dom.isdigit() and 1 <= int(dom) <= 101 else str(os.getpid() % 101 + 1)
+    bag = tmp_path / "bringup_run"
+    proc = subprocess.run([sys.executable, "-m", "lff_bringup.bringup", "--compose", "--record", str(bag),
+                           "--duration", "6", "--domain-id", domain, "--quiet"],
+                          env=env, capture_output=True, text=True, timeout=180)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    summary = json.loads((bag / "summary.json").read_text())["metrics"]
+    assert check_bag(bag) == []
+    run = A.load_run(bag)
+    metrics = A.run_metrics(run)
+    assert metrics["samples"] == summary["samples"]
+    for key in ("rmse_free_N", "nrmse_free", "peak_fh_N", "peak_fe_N", "pc_active_fraction", "contact_fraction",
+                "hf_coupling_force_rms_N", "passivity_violation_perceived_J", "passivity_violation_power_J"):
+        want = summary[key]
+        if want is None:
+            assert metrics[key] is None or math.isnan(metrics[key]), key
+        else:
+            assert metrics[key] == pytest.approx(want, rel=1e-3, abs=1e-9), key
+    assert metrics["stable"] == summary["stable"]

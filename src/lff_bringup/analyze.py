@@ -343,19 +343,28 @@ def load_run(bag: str | Path, *, remap: Mapping[str, str] | None = None, dof: in
     else:
         sources["phase_contact"] = "force threshold (no operator target recorded)"
 
-    # ticks outside the slave's time span cannot be interpolated honestly (as lff-bringup does)
-    if ts is not None and ts.size:
-        keep = (t >= ts.min()) & (t <= ts.max())
-        t = t[keep]
-        s = {k: v[keep] for k, v in s.items()}
-    t_first = float(t[0]) if t.size else 0.0
-    s["t"] = t - t_first
-    t_abs0 = (clk.origin or 0) * 1e-9 + t_first
-
-    # parameters: recorded values + declared defaults; the device model for the passivity figure
+    # parameters: recorded values + declared defaults (needed for the trajectory window below)
     values: dict[str, dict[str, Any]] = {}
     for node in _NODE_KEYS:
         values[node] = {**_defaults(node), **rec_values.get(node, {})}
+
+    # ticks outside the slave's time span cannot be interpolated honestly; with the operator target, only
+    # the trajectory's own span counts and t = 0 is the trajectory's start (both as lff-bringup does)
+    keep = np.ones(t.size, dtype=bool)
+    if ts is not None and ts.size:
+        keep &= (t >= ts.min()) & (t <= ts.max())
+    window = _trajectory_window(tg, clk, values["master_device_sim"]) if tg is not None else None
+    if window is not None:
+        keep &= (t >= window[0]) & (t < window[1])
+        sources["window"] = (f"trajectory span from {have['operator_target']} "
+                             f"(from trajectory time 0), {window[1] - window[0]:.3f} s")
+    t = t[keep]
+    s = {k: v[keep] for k, v in s.items()}
+    t_first = window[0] if window is not None else (float(t[0]) if t.size else 0.0)
+    s["t"] = t - t_first
+    t_abs0 = (clk.origin or 0) * 1e-9 + t_first
+
+    # the device model for the passivity figure
     extra_nodes = {k: v for k, v in rec_values.items() if k not in _NODE_KEYS}
     mc = values["master_controller"]
     if "master_device_sim" in rec_values:
@@ -394,6 +403,32 @@ def load_run(bag: str | Path, *, remap: Mapping[str, str] | None = None, dof: in
         "start_time_s": t_abs0,
     }
     return run
+
+
+def _trajectory_window(tg: Mapping[str, np.ndarray], clk: _Clock, device_values: Mapping[str, Any]) -> tuple[float, float] | None:
+    """The scripted trajectory's span on the stamp clock, from the operator targets (one per device tick):
+    starts at the target ``rest + 1`` ticks before the first that moves (trajectory time 0), ends one tick
+    after the target ``duration - rest`` ticks after it (the span lff-bringup's summary uses)."""
+    try:
+        from lff_master.params import trajectory_from_values
+
+        traj = trajectory_from_values(device_values)
+        dt = 1.0 / float(device_values["rate_hz"])
+    except Exception:  # noqa: BLE001 - not our device sim's parameters
+        return None
+    stamps = clk.stamp(tg)  # messages are in receive order, as lff-bringup buffers them
+    moving = np.flatnonzero((tg["position"] != 0.0) | (tg["velocity"] != 0.0))
+    if moving.size == 0:
+        return None
+    i = int(moving[0])
+    rest = float(traj.start_rest_s)
+    # the target of trajectory time 0, counted in ticks (wall seconds would be wrong when ticks run late)
+    i0 = i - int(round(rest / dt)) - 1
+    t0 = float(stamps[i0]) if i0 >= 0 else float(stamps[i]) - rest - dt
+    end_index = i + int(round((float(traj.duration_s) - rest) / dt)) - 1
+    if 0 <= end_index < stamps.size:
+        return t0, float(stamps[end_index]) + dt
+    return t0, t0 + float(traj.duration_s)
 
 
 def _seq_delay(a: Mapping[str, np.ndarray] | None, b: Mapping[str, np.ndarray] | None) -> dict[str, Any] | None:

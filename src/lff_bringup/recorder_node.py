@@ -233,10 +233,10 @@ class RecorderNode(Node):
                     try:
                         client = session.client(full)
                         try:
-                            doc = client.dump()
+                            body = self._dump(client)
                         finally:
                             client.close()
-                        self._emit_parameters(full, doc[full])
+                        self._emit_parameters(full, body)
                         done.add(full)
                         self.get_logger().info(f"recorded the parameters of {full}")
                     except NodeNotFoundError:
@@ -256,6 +256,24 @@ class RecorderNode(Node):
         finally:
             self._session = None
             session.close()
+
+    @staticmethod
+    def _dump(client: Any) -> dict[str, Any]:
+        """``{"ros__parameters": {...}}`` of a node; declared-but-unset parameters (e.g. a STRING_ARRAY
+        declared by type) are kept as null instead of failing the whole dump."""
+        from lff_bringup.param_client import ParameterNotFoundError, nest_parameters, value_to_python
+
+        names = client.list_parameters()
+        unset: list[str] = []
+        try:
+            values = client.get_values(names) if names else {}
+        except ParameterNotFoundError as exc:
+            unset = [n for n in names if n in set(exc.names)]
+            rest = [n for n in names if n not in set(exc.names)]
+            values = client.get_values(rest) if rest else {}
+        flat: dict[str, Any] = {n: value_to_python(v) for n, v in values.items()}
+        flat.update({n: None for n in unset})
+        return {"ros__parameters": nest_parameters(flat)}
 
     # ---------------------------------------------------------------- discovery
     def _wanted(self, topic: str) -> bool:
