@@ -158,9 +158,11 @@ def probe_metrics(probe: Probe, delays_ms: dict[str, float]) -> dict[str, Any]:
             first.setdefault(s, a)
         matched = np.array([(first[s] - a) for s, a in zip(in_s, in_a) if s in first]) * 1e3
         horizon = in_a.max() - 0.1 - delays_ms[d] * 1e-3
+        # the channel subscribes once it has discovered the topic's type: samples published before it
+        # matched were never its to relay; count from the first relayed sample on
+        begin = (out_a.min() - delays_ms[d] * 1e-3 + 0.01) if out_a.size else horizon
         # a sample the probe saw going in that never came out (excluding the tail still in flight)
-        lost = int(sum(1 for s, a in zip(in_s, in_a) if a < horizon and s not in first))
-        # the first ~0.5 s: the channel's subscription may match after the probe's
+        lost = int(sum(1 for s, a in zip(in_s, in_a) if begin < a < horizon and s not in first))
         lost_total += lost
         err = matched - delays_ms[d]
         out[f"{d}_delay_ms_p50"] = _pct(matched, 50)
@@ -216,7 +218,8 @@ def run_layout(name: str, duration: float, domain: int, tmp: Path, use_probe: bo
         "fwd": (s.get("channel", {}).get("forward") or {}).get("configured_delay_ms", 15.0),
         "bwd": (s.get("channel", {}).get("backward") or {}).get("configured_delay_ms", 15.0),
     }
-    row: dict[str, Any] = {"layout": name, "exit": proc.returncode, "status": s.get("status"), "run_s": s.get("run_s")}
+    row: dict[str, Any] = {"layout": name, "exit": proc.returncode, "status": s.get("status"), "run_s": s.get("run_s"),
+                           "loadavg_1min_after": os.getloadavg()[0]}
     row["nodes"] = {n: {k: s["nodes"].get(n, {}).get(k) for k in
                         ("rate_hz", "ticks", "period_ms_p50", "period_ms_p99", "period_ms_max", "late_fraction", "cpu_percent")}
                     for n in NODES}
@@ -273,7 +276,7 @@ def print_table(rows: list[dict[str, Any]]) -> None:
                   f"{_f(x.get('period_ms_p99'), '7.3f')} {_f(x.get('period_ms_max'), '7.2f')} "
                   f"{_f(None if x.get('late_fraction') is None else 100 * x['late_fraction'], '7.3f')} {_f(cpu, '6.1f')}")
     print(f"\n{'layout':15s} {'CPU cores':>9s} {'F/T->cmd p50':>12s} {'p99':>6s} {'fwd err p50':>11s} {'p99':>6s} "
-          f"{'bwd err p50':>11s} {'p99':>6s} {'lost':>5s} {'applied err p99 fwd/bwd':>24s}")
+          f"{'bwd err p50':>11s} {'p99':>6s} {'lost':>5s} {'applied err p99 fwd/bwd':>24s} {'load':>5s}")
     for r in rows:
         if "error" in r:
             continue
@@ -281,7 +284,8 @@ def print_table(rows: list[dict[str, Any]]) -> None:
               f"{_f(r.get('e2e_latency_ms_p99'), '6.3f')} {_f(r.get('fwd_delay_error_ms_p50'), '11.3f')} "
               f"{_f(r.get('fwd_delay_error_ms_p99'), '6.3f')} {_f(r.get('bwd_delay_error_ms_p50'), '11.3f')} "
               f"{_f(r.get('bwd_delay_error_ms_p99'), '6.3f')} {r.get('lost', '-'):>5} "
-              f"{_f(r.get('forward_applied_delay_error_ms_p99'), '11.3f')} / {_f(r.get('backward_applied_delay_error_ms_p99'), '.3f')}")
+              f"{_f(r.get('forward_applied_delay_error_ms_p99'), '11.3f')} / {_f(r.get('backward_applied_delay_error_ms_p99'), '.3f')}"
+              f"{_f(r.get('loadavg_1min_after'), '8.2f')}")
 
 
 def main() -> int:
@@ -303,7 +307,9 @@ def main() -> int:
             print("compose+record skipped: no recorder (lff_bringup.recorder_node) installed")
             layouts.remove("compose+record")
     domain = _domain()
-    print(f"bench_graph: {a.duration:g} s per layout, ROS_DOMAIN_ID={domain}, {os.cpu_count()} cores, layouts {', '.join(layouts)}")
+    print(f"bench_graph: {a.duration:g} s per layout, ROS_DOMAIN_ID={domain}, {os.cpu_count()} cores, layouts "
+          f"{', '.join(layouts)}; load average before: {os.getloadavg()[0]:.2f} (other work on the machine skews "
+          "every number: compare layouts of one run)")
     rows = []
     with tempfile.TemporaryDirectory(prefix="lff-bench-") as tmp:
         for name in layouts:
