@@ -478,3 +478,23 @@ def test_reader_errors(tmp_path: Path, store) -> None:
     bag.mkdir()
     with pytest.raises(BagError, match="no .mcap"):
         BagReader(bag)
+
+
+def test_fast_chunk_builder_writes_the_same_bytes_as_the_stock_writer(tmp_path: Path, store) -> None:
+    """The recorder's faster chunk builder (installed only for the pinned mcap version) is byte-identical."""
+    files = []
+    for fast in (False, True):
+        bag = tmp_path / ("fast" if fast else "stock") / "same"
+        w = BagWriter(bag, flush_period_s=3600.0, fast=fast)
+        assert w.fast_path is (fast and bagio._lib_version("mcap") in bagio._FAST_MCAP_VERSIONS)
+        cids = [w.add_topic("/lff/master/state", "lff_interfaces/msg/MasterState"),
+                w.add_topic("/lff/master/ft_wrench", "geometry_msgs/msg/WrenchStamped")]
+        for k in range(700):
+            t = 1_700_000_000_000_000_000 + k * 1_000_000
+            w.write(cids[0], t, _ser(store, _master_state(store, k, state="ab"[k % 2]), "lff_interfaces/msg/MasterState"))
+            w.write(cids[1], t + 7, _ser(store, _wrench(store, k), "geometry_msgs/msg/WrenchStamped"))
+            if k % 200 == 199:
+                w.flush()
+        w.close()
+        files.append((bag / "same_0.mcap").read_bytes())
+    assert files[0] == files[1]

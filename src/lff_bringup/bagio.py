@@ -35,6 +35,7 @@ from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from importlib.metadata import PackageNotFoundError, version
 from importlib.util import find_spec
+from itertools import chain
 from pathlib import Path
 from typing import Any
 
@@ -474,6 +475,73 @@ def _compression(name: str) -> Any:
         raise BagError(f"unknown chunk compression {name!r} (none, zstd, lz4)") from None
 
 
+class _FastMessageIndexMixin:
+    """MessageIndex.write with one struct.pack for all entries (the stock one packs each entry twice);
+    the bytes are identical."""
+
+    channel_id: int
+    records: list[tuple[int, int]]
+
+    def write(self, stream: Any) -> None:
+        from mcap.opcode import Opcode
+
+        n = len(self.records)
+        stream.start_record(Opcode.MESSAGE_INDEX)
+        stream.write(struct.pack("<HI", self.channel_id, n * 16))
+        if n:
+            stream.write(struct.pack(f"<{2 * n}Q", *chain.from_iterable(self.records)))
+        stream.finish_record()
+
+
+def _install_fast_chunk_builder(writer: Any) -> bool:
+    """Swap the ``mcap`` writer's chunk builder for one that writes the same bytes with fewer Python calls
+    per message (one packed header instead of seven writes; message indexes packed at once). This keeps
+    the recorder's writer thread's GIL holds short (a 0.5 s chunk of 15 kHz flushed in ~1 ms instead of ~7).
+    Only done for the ``mcap`` versions whose private layout is the one checked by test_bagio (byte-identical
+    output); otherwise the stock builder stays. Returns whether it was installed."""
+    try:
+        from mcap._chunk_builder import ChunkBuilder
+        from mcap.opcode import Opcode
+        from mcap.records import MessageIndex
+    except ImportError:
+        return False
+    attr = "_Writer__chunk_builder"
+    if type(getattr(writer, attr, None)) is not ChunkBuilder or _lib_version("mcap") not in _FAST_MCAP_VERSIONS:
+        return False
+
+    class FastMessageIndex(_FastMessageIndexMixin, MessageIndex):
+        pass
+
+    head = struct.Struct("<BQHIQQ")
+    op = int(Opcode.MESSAGE)
+
+    class FastChunkBuilder(ChunkBuilder):
+        def add_message(self, message: Any) -> None:
+            lt = message.log_time
+            if self.num_messages == 0:
+                self.message_start_time = lt
+            elif lt < self.message_start_time:
+                self.message_start_time = lt
+            if lt > self.message_end_time:
+                self.message_end_time = lt
+            cid = message.channel_id
+            idx = self.message_indices.get(cid)
+            if idx is None:
+                idx = self.message_indices[cid] = FastMessageIndex(channel_id=cid, records=[])
+            rw = self.record_writer
+            idx.records.append((lt, rw.count))
+            self.num_messages += 1
+            data = message.data
+            rw.write(head.pack(op, 22 + len(data), cid, message.sequence, lt, message.publish_time))
+            rw.write(data)
+
+    setattr(writer, attr, FastChunkBuilder())
+    return True
+
+
+_FAST_MCAP_VERSIONS = frozenset({"1.6.0"})
+
+
 class BagWriter:
     """Writes one rosbag2 bag directory (``<dir>/<dir name>_0.mcap`` + ``metadata.yaml``).
 
@@ -494,6 +562,7 @@ class BagWriter:
         ros_distro: str = ROS_DISTRO,
         definitions: MessageDefinitionSource | None = None,
         fsync: bool = False,
+        fast: bool = True,
     ) -> None:
         from mcap.writer import IndexType, Writer
 
@@ -518,6 +587,7 @@ class BagWriter:
             index_types=IndexType.ALL, repeat_channels=True, repeat_schemas=True, use_chunking=True,
             use_statistics=True, use_summary_offsets=True, enable_crcs=True,
         )
+        self.fast_path = _install_fast_chunk_builder(self._mcap) if fast else False
         self._mcap.start(profile="ros2", library=f"lff-bagio (mcap-python {_lib_version('mcap')})")
         self._mcap.flush()
         self._schemas: dict[str, int] = {}
