@@ -30,12 +30,11 @@ import re
 import signal
 import threading
 import time
-from pathlib import Path
 from typing import Any, Callable
 
 import rclpy
 import yaml
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
