@@ -4,7 +4,7 @@ ticks later than 1.5 ms, CPU % of one core; end to end F/T sample -> force comma
 error, lost messages; checked against the targets of issue 3 for the default layout.
 
 Run: ``make bench`` (all benchmarks) or ``.venv/bin/python benchmarks/bench_graph.py [--duration 15]
-[--layouts compose,compose+record,isolate,split,single]``. Results also go to results/bench/bench_graph.json.
+[--layouts compose,compose+record,isolate,split,single,compose+rt,split+rt]``. Results also go to results/bench/bench_graph.json.
 
 How each number is measured (docs/bringup.md, "Benchmark"):
 - tick periods, late fraction, rate: each node's own ``stats()`` (perf_counter at the start of every tick),
@@ -48,6 +48,8 @@ LAYOUTS = {
     "isolate": ["--isolate", "--executor", "events"],
     "split": ["--split", "--executor", "events"],
     "single": ["--compose", "--executor", "single"],
+    "compose+rt": ["--compose", "--executor", "events", "--rt-priority", "50"],
+    "split+rt": ["--split", "--executor", "events", "--rt-priority", "50"],
 }
 TARGETS = {
     "on_time_fraction_min": 0.999,

@@ -159,8 +159,10 @@ def _child_pid(b: Bringup, node: str) -> int:
             cmd = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
         except OSError:
             continue
-        if b"lff_bringup.graph" in cmd and b"run" in cmd and node.encode() in cmd:
-            return pid
+        if b"lff_bringup.graph" in cmd and b"run" in cmd:
+            i = cmd.index(b"run")
+            if i + 1 < len(cmd) and node.encode() in cmd[i + 1].split(b","):
+                return pid
     raise AssertionError(f"no process for {node} among {b.snapshot()}")
 
 
@@ -436,3 +438,22 @@ def test_hardware_refuses_wrong_frame_and_accepts_remapped_driver(run, tmp_path:
         ex.shutdown()
         node.destroy_node()
         ctx.try_shutdown()
+
+
+@needs_nodes
+def test_rt_priority_reaches_every_node_process(run, tmp_path: Path) -> None:
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    except PermissionError:
+        pytest.skip("SCHED_FIFO not permitted here (needs root or CAP_SYS_NICE)")
+    b = run("--split", "--rt-priority", "10", "--duration", "30")
+    assert b.wait_line("running", 60.0), b.stderr[-3000:]
+    pids = [_child_pid(b, "master_controller"), _child_pid(b, "slave")]
+    for pid in [b.proc.pid, *pids]:
+        assert os.sched_getscheduler(pid) == os.SCHED_FIFO, pid
+        assert os.sched_getparam(pid).sched_priority == 10
+    b.proc.send_signal(signal.SIGINT)
+    assert b.wait(30.0) == 0, b.stderr[-3000:]
+    assert b.summary()["rt_priority"] == 10
+    _assert_clean(b)

@@ -93,6 +93,8 @@ def parse_args(argv: Sequence[str] | None) -> tuple[argparse.Namespace, list[str
     p.add_argument("--executor", choices=("events", "single"), default="events",
                    help="executor of the node(s): EventsExecutor (default) or SingleThreadedExecutor (comparison)")
     p.add_argument("--summary", type=Path, default=None, help=f"summary.json path when not recording (default {DEFAULT_SUMMARY})")
+    p.add_argument("--rt-priority", type=int, default=0, metavar="N",
+                   help="run the nodes with SCHED_FIFO priority N (1..99; needs root or CAP_SYS_NICE; 0 = off)")
     p.add_argument("--match-timeout", type=float, default=30.0, help="bound of the wait for all peers [s]")
     p.add_argument("--input-timeout", type=float, default=5.0, help="hardware: bound of the wait for each driver input [s]")
     p.add_argument("--no-metrics", action="store_true", help="do not collect traces (no RMSE in the summary)")
@@ -173,6 +175,8 @@ def prepare(argv: Sequence[str] | None = None) -> Plan:
             raise ConfigError(f"ROS_DOMAIN_ID={env_domain!r} is not a domain id 0..232")
     if a.duration is not None and not (math.isfinite(a.duration) and a.duration > 0.0):
         raise ConfigError(f"--duration {a.duration}: must be > 0")
+    if not 0 <= a.rt_priority <= 99:
+        raise ConfigError(f"--rt-priority {a.rt_priority}: must be 1..99 (0 = off)")
     if a.match_timeout <= 0 or a.input_timeout <= 0:
         raise ConfigError("--match-timeout and --input-timeout must be > 0")
     trajectory_s = None
@@ -1006,6 +1010,7 @@ def build_summary(state: RunState) -> dict[str, Any]:
         "mode": plan.args.mode,
         "layout": plan.args.layout,
         "executor": plan.args.executor,
+        "rt_priority": plan.args.rt_priority,
         "only": plan.args.only,
         "method": f"{plan.method[0]}/{plan.method[1]}",
         "method_name": plan.args.method,
@@ -1033,6 +1038,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_CONFIG
     if plan.domain_id is not None:
         os.environ["ROS_DOMAIN_ID"] = str(plan.domain_id)
+    if plan.args.rt_priority:
+        # before rclpy and DDS start their threads, and before any child is forked: all inherit it
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(plan.args.rt_priority))
+        except (PermissionError, OSError) as exc:
+            print(f"lff-bringup: error: --rt-priority {plan.args.rt_priority}: cannot set SCHED_FIFO ({exc}); "
+                  "needs root, CAP_SYS_NICE or an rtprio limit (ulimit -r)", file=sys.stderr)
+            return EXIT_CONFIG
+        log(f"SCHED_FIFO priority {plan.args.rt_priority} (inherited by the node processes and DDS threads)")
     stop = StopFlag()
     state = RunState(plan, stop)
     log(f"{plan.args.mode} / {plan.args.layout} / method {plan.method[0]}/{plan.method[1]} / nodes "
