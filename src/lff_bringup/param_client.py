@@ -698,7 +698,14 @@ class ParameterClient:
     def dump(self) -> Dict[str, Any]:
         """All parameters as a ``{node: {ros__parameters: {...}}}`` document."""
         names = self.list_parameters()
-        values = self.get_values(names) if names else {}
+        if not names:
+            return dump_document(self.node_name, {})
+        # one batch call: declared-but-unset parameters come back NOT_SET and are left out, like
+        # `ros2 param dump` does (get_values would treat them as missing)
+        res = self._call(GetParameters, "get_parameters", GetParameters.Request(names=names))
+        if len(res.values) != len(names):  # a parameter was undeclared meanwhile: per-name path
+            return dump_document(self.node_name, self.get_values(names))
+        values = {n: v for n, v in zip(names, res.values) if v.type != ParameterType.PARAMETER_NOT_SET}
         return dump_document(self.node_name, values)
 
     def load(

@@ -1,7 +1,9 @@
 """QoS profiles of the lff graph, chosen for a 1 kHz control loop (see README, "QoS").
 
-- Control data (wrenches, twists, energies at 1 kHz): publishers are RELIABLE / KEEP_LAST 10, so a
-  RELIABLE reader (the bag recorder) gets every sample; the control subscribers are BEST_EFFORT /
+- Control data (wrenches, twists, energies at 1 kHz): publishers are RELIABLE / KEEP_LAST 1000 (1 s at
+  1 kHz), so a RELIABLE reader (the bag recorder) that falls behind by up to a second still gets every
+  sample (with depth 10 a recorder process on a saturated machine lost ~10 % of a topic); the history
+  costs memory only, the writer never blocks on it; the control subscribers are BEST_EFFORT /
   KEEP_LAST, so a lost sample is never retransmitted late (a 1 kHz loop wants the newest value, and
   reliable retransmission over a lossy link turns 1 % loss into 100+ ms latency tails). DDS matches a
   RELIABLE writer with a BEST_EFFORT reader; the reverse would not match.
@@ -24,7 +26,7 @@ __all__ = [
 ]
 
 CONTROL_PUB_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
+    history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
 )
 CONTROL_SUB_QOS = QoSProfile(
