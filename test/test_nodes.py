@@ -109,7 +109,8 @@ def test_composed_graph_runs_the_loop(graph):
     assert _spin_until(ex, lambda: len(states) > 50, 10.0), "no MasterState received"
 
     # ~2.5 s of the trajectory: the first free-motion stroke (x_d up to 0.12 m after the 0.5 s rest)
-    assert _spin_until(ex, lambda: dev.trajectory_time_s > 2.5, 10.0)
+    # (trajectory time runs in device ticks: a starved process needs longer than 2.5 s of wall time)
+    assert _spin_until(ex, lambda: dev.trajectory_time_s > 2.5, 30.0), dev.stats()
 
     # (on a loaded machine a stall of the whole process can trip a watchdog for a moment: the states
     # seen must then be the fault/recovery ones, with a reason, and mostly active)
