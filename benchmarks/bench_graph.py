@@ -193,7 +193,17 @@ def run_layout(name: str, duration: float, domain: int, tmp: Path, use_probe: bo
     env = dict(os.environ)
     env["ROS_DOMAIN_ID"] = str(domain)
     log = tmp / f"{name}.log"
-    probe = Probe(domain) if use_probe else None
+    rt = "--rt-priority" in args
+    if rt and use_probe:
+        # the probe must not be the starved one: same policy as the graph, one step lower, for the probe's
+        # DDS threads (created now) and its callbacks (this thread) during this layout
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(args[args.index("--rt-priority") + 1]) - 1))
+    try:
+        probe = Probe(domain) if use_probe else None
+    except Exception:
+        if rt:
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        raise
     with open(log, "w") as lf:
         proc = subprocess.Popen(cmd, env=env, stdout=lf, stderr=subprocess.STDOUT, start_new_session=True)
         try:
@@ -210,6 +220,8 @@ def run_layout(name: str, duration: float, domain: int, tmp: Path, use_probe: bo
             if proc.poll() is None:
                 os.killpg(proc.pid, signal.SIGKILL)
                 proc.wait()
+    if rt and use_probe:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
     spath = record / "summary.json" if "--record" in args else summary
     s = json.loads(spath.read_text()) if spath.exists() else None
     if s is None:

@@ -649,6 +649,8 @@ def run_compose(state: RunState) -> int:
             if want_traces and hasattr(node, "enable_trace"):
                 node.enable_trace(int((plan.duration_s or 60.0) * 1000 * 1.2) + 5000)
 
+        G.freeze_gc()
+
         def spin(timeout: float) -> None:
             cg.spin_once(timeout) if plan.args.executor == "single" else _spin_for(cg, timeout)
 

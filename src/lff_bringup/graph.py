@@ -368,6 +368,16 @@ class _BoundFault:
 
 
 # ------------------------------------------------------------------------------------------- compose
+def freeze_gc() -> None:
+    """After start-up: move every object alive now (modules, rclpy, the nodes) into the GC's permanent
+    generation, so a later full collection scans only what the run allocates (a full collection over
+    everything costs tens of ms: a missed tick burst at 1 kHz)."""
+    import gc
+
+    gc.collect()
+    gc.freeze()
+
+
 def make_executor(kind: str, context: Any) -> Any:
     if kind == "events":
         from rclpy.experimental import EventsExecutor
@@ -572,6 +582,7 @@ def run_node(argv: Sequence[str] | None = None) -> int:
         executor = make_executor(a.executor, rclpy.get_default_context())
         for node in nodes.values():
             executor.add_node(node)
+        freeze_gc()
         while rclpy.ok() and not stop.is_set():
             try:
                 executor.spin_once(timeout_sec=0.1)
