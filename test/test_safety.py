@@ -264,3 +264,60 @@ def test_fade_reaches_zero_on_the_actuator_command():
     u = np.array(commands)
     assert np.all(np.isfinite(u)) and np.all(np.abs(u) <= params.force_limit_N)
     assert abs(u[50 + 20 + 50 + 2]) == 0.0
+
+
+# ---------------------------------------------------------------------------------------------- fuzzing
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+from lff_channel.msg_convert import (  # noqa: E402
+    MalformedMessage,
+    PortEnergyPacker,
+    WrenchStampedPacker,
+    parse_port_energy,
+    parse_twist,
+    parse_wrench_stamped,
+)
+
+ANY_FLOAT = st.floats(allow_nan=True, allow_infinity=True, width=64)
+
+
+@settings(max_examples=300, deadline=None)
+@given(values=st.lists(ANY_FLOAT, min_size=0, max_size=7), stamp=ANY_FLOAT, limit=st.floats(0.0, 1e6))
+def test_validator_never_raises_and_accepts_only_finite_bounded(values, stamp, limit):
+    v = InputValidator("fuzz", 3, limit=limit, max_age_s=0.05, frame_id="f")
+    ok = v.check(values, stamp_s=stamp, frame_id="f", now_s=0.0)
+    if ok:
+        assert len(values) == 3 and all(math.isfinite(x) and abs(x) <= limit for x in values)
+        assert math.isfinite(stamp) and abs(stamp) <= 0.05
+    assert v.accepted + v.rejected == 1
+
+
+@settings(max_examples=500, deadline=None)
+@given(body=st.binary(max_size=120))
+def test_raw_parsers_reject_garbage_with_one_exception_type(body):
+    """Random CDR bodies: a parser returns or raises MalformedMessage, nothing else escapes."""
+    data = b"\x00\x01\x00\x00" + body
+    for parse in (lambda d: parse_wrench_stamped(d, 6), lambda d: parse_twist(d, 6), parse_port_energy):
+        try:
+            parse(data)
+        except MalformedMessage:
+            pass
+
+
+@settings(max_examples=200, deadline=None)
+@given(values=st.lists(ANY_FLOAT, min_size=1, max_size=6), frame=st.text(max_size=12), cut=st.integers(0, 200))
+def test_raw_roundtrip_and_truncation(values, frame, cut):
+    n = len(values)
+    data = WrenchStampedPacker(frame).pack(3, 4, values)
+    stamp, frame2, got = parse_wrench_stamped(data, n)
+    assert frame2 == frame and stamp == pytest.approx(3.000000004)
+    assert all((a == b) or (math.isnan(a) and math.isnan(b)) for a, b in zip(got, values))
+    energy = PortEnergyPacker(frame, n).pack(1, 2, 7, values, values, values)
+    assert parse_port_energy(energy)[2] == 7
+    for raw in (data, energy):
+        short = raw[: min(cut, len(raw) - 1)]
+        try:
+            parse_wrench_stamped(short, n) if raw is data else parse_port_energy(short)
+        except MalformedMessage:
+            pass

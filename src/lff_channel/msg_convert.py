@@ -21,6 +21,7 @@ __all__ = [
     "array_to_twist",
     "stamp_to_sec",
     "to_float_seq",
+    "MalformedMessage",
     "parse_wrench_stamped",
     "parse_twist",
     "parse_port_energy",
@@ -86,6 +87,26 @@ _D6 = struct.Struct("<6d")
 _Q = struct.Struct("<Q")
 
 
+class MalformedMessage(ValueError):
+    """Serialised bytes that do not hold the expected message (truncated, bad string, wrong layout)."""
+
+
+def _guard(fn):
+    """Every parser raises :class:`MalformedMessage` (a ValueError) and nothing else on bad bytes."""
+    import functools
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        try:
+            return fn(*args, **kwargs)
+        except MalformedMessage:
+            raise
+        except Exception as exc:  # struct.error, UnicodeDecodeError, rclpy deserialisation errors
+            raise MalformedMessage(f"{fn.__name__}: {type(exc).__name__}: {exc}") from None
+
+    return wrapper
+
+
 def _align(offset: int, n: int) -> int:
     return (offset + n - 1) & ~(n - 1)
 
@@ -98,10 +119,13 @@ def _header(data: bytes) -> tuple[float, str, int]:
     """(stamp [s], frame_id, payload offset after the header) of a CDR message starting with a Header."""
     sec, nsec = _STAMP.unpack_from(data, 4)
     (length,) = _U32.unpack_from(data, 12)
+    if length > len(data) - 16:
+        raise MalformedMessage(f"frame_id length {length} beyond the message ({len(data)} bytes)")
     frame = data[16 : 16 + length - 1].decode() if length > 1 else ""
     return sec + nsec * 1e-9, frame, 12 + 4 + length - 4  # payload offset (without encapsulation)
 
 
+@_guard
 def parse_wrench_stamped(data: bytes, n: int) -> tuple[float, str, tuple[float, ...]]:
     """Raw ``geometry_msgs/WrenchStamped`` -> (stamp [s], frame_id, first n of force xyz torque xyz)."""
     if not _is_cdr_le(data):
@@ -114,6 +138,7 @@ def parse_wrench_stamped(data: bytes, n: int) -> tuple[float, str, tuple[float, 
     return stamp, frame, _D6.unpack_from(data, 4 + _align(off, 8))[:n]
 
 
+@_guard
 def parse_twist(data: bytes, n: int) -> tuple[float, ...]:
     """Raw ``geometry_msgs/Twist`` -> first n of linear xyz angular xyz."""
     if not _is_cdr_le(data):
@@ -124,6 +149,7 @@ def parse_twist(data: bytes, n: int) -> tuple[float, ...]:
     return _D6.unpack_from(data, 4)[:n]
 
 
+@_guard
 def parse_port_energy(data: bytes) -> tuple[float, str, int, tuple[float, ...], tuple[float, ...], tuple[float, ...]]:
     """Raw ``lff_interfaces/PortEnergy`` -> (stamp [s], frame_id, seq, energy_in, energy_out, position)."""
     if not _is_cdr_le(data):
@@ -143,6 +169,8 @@ def parse_port_energy(data: bytes) -> tuple[float, str, int, tuple[float, ...], 
         off = _align(off, 4)
         (count,) = _U32.unpack_from(data, 4 + off)
         off += 4
+        if 8 * count > len(data):
+            raise MalformedMessage(f"sequence length {count} beyond the message ({len(data)} bytes)")
         if count:
             off = _align(off, 8)
             seqs.append(struct.unpack_from(f"<{count}d", data, 4 + off))

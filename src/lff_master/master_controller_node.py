@@ -33,6 +33,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
 from lff_channel.msg_convert import (
+    MalformedMessage,
     PortEnergyPacker,
     TwistPacker,
     WrenchStampedPacker,
@@ -214,7 +215,12 @@ class MasterControllerNode(Node):
         )
 
     def _on_ft(self, data: bytes) -> None:
-        stamp, frame, f = parse_wrench_stamped(data, self.n_dof)
+        try:
+            stamp, frame, f = parse_wrench_stamped(data, self.n_dof)
+        except MalformedMessage as exc:
+            self._val["ft"].reject("malformed", str(exc))
+            self._reject_log("ft")
+            return
         if self._val["ft"].check(f, stamp_s=stamp, frame_id=frame, now_s=self._now_s()):
             self._ft = np.array(f)
             self._ft_new = True
@@ -223,7 +229,12 @@ class MasterControllerNode(Node):
             self._reject_log("ft")
 
     def _on_twist(self, data: bytes) -> None:
-        v = parse_twist(data, self.n_dof)
+        try:
+            v = parse_twist(data, self.n_dof)
+        except MalformedMessage as exc:
+            self._val["twist"].reject("malformed", str(exc))
+            self._reject_log("twist")
+            return
         if self._val["twist"].check(v):
             self._v_m = np.array(v)
             self.supervisor.feed("twist", time.monotonic())
@@ -231,7 +242,12 @@ class MasterControllerNode(Node):
             self._reject_log("twist")
 
     def _on_slave_wrench(self, data: bytes) -> None:
-        stamp, frame, f = parse_wrench_stamped(data, self.n_dof)
+        try:
+            stamp, frame, f = parse_wrench_stamped(data, self.n_dof)
+        except MalformedMessage as exc:
+            self._val["slave_wrench"].reject("malformed", str(exc))
+            self._reject_log("slave_wrench")
+            return
         if self._val["slave_wrench"].check(f, stamp_s=stamp, frame_id=frame, now_s=self._now_s()):
             self._f_e = np.array(f)
             self.supervisor.feed("slave_wrench", time.monotonic())
@@ -239,7 +255,12 @@ class MasterControllerNode(Node):
             self._reject_log("slave_wrench")
 
     def _on_slave_coupling(self, data: bytes) -> None:
-        stamp, frame, f = parse_wrench_stamped(data, self.n_dof)
+        try:
+            stamp, frame, f = parse_wrench_stamped(data, self.n_dof)
+        except MalformedMessage as exc:
+            self._val["slave_coupling"].reject("malformed", str(exc))
+            self._reject_log("slave_coupling")
+            return
         if self._val["slave_coupling"].check(f, stamp_s=stamp, frame_id=frame, now_s=self._now_s()):
             self._f_c = np.array(f)
             self.supervisor.feed("slave_coupling", time.monotonic())
@@ -247,7 +268,12 @@ class MasterControllerNode(Node):
             self._reject_log("slave_coupling")
 
     def _on_slave_energy(self, data: bytes) -> None:
-        stamp, frame, seq, e_in, _e_out, _x_s = parse_port_energy(data)
+        try:
+            stamp, frame, seq, e_in, _e_out, _x_s = parse_port_energy(data)
+        except MalformedMessage as exc:
+            self._val["slave_energy"].reject("malformed", str(exc))
+            self._reject_log("slave_energy")
+            return
         if seq <= self._e_seq:  # newest sample wins by seq (reordered/duplicated: dropped, not a fault)
             self._out_of_order += 1
             return

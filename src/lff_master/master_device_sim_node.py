@@ -30,7 +30,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from std_srvs.srv import Trigger
 
-from lff_channel.msg_convert import TwistPacker, WrenchStampedPacker, parse_wrench_stamped
+from lff_channel.msg_convert import MalformedMessage, TwistPacker, WrenchStampedPacker, parse_wrench_stamped
 from lff_channel.node_support import TickStats, Trace, run_node
 from lff_channel.qos import CONTROL_PUB_QOS, CONTROL_SUB_QOS
 from lff_channel.ros_params import ParamSnapshot, Snapshot
@@ -159,7 +159,11 @@ class MasterDeviceSimNode(Node):
         return response
 
     def _on_command(self, data: bytes) -> None:
-        stamp, frame, u = parse_wrench_stamped(data, self.n_dof)
+        try:
+            stamp, frame, u = parse_wrench_stamped(data, self.n_dof)
+        except MalformedMessage as exc:
+            self._cmd_val.reject("malformed", str(exc))
+            return
         if self._cmd_val.check(u, stamp_s=stamp, frame_id=frame):
             self._u = np.array(u)
             self._u_last_s = time.monotonic()

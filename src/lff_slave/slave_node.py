@@ -32,6 +32,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
 from lff_channel.msg_convert import (
+    MalformedMessage,
     PortEnergyPacker,
     TwistPacker,
     WrenchStampedPacker,
@@ -211,7 +212,12 @@ class SlaveNode(Node):
         )
 
     def _on_master_twist(self, data: bytes) -> None:
-        v = parse_twist(data, self.n_dof)
+        try:
+            v = parse_twist(data, self.n_dof)
+        except MalformedMessage as exc:
+            self._val["master_twist"].reject("malformed", str(exc))
+            self._reject_log("master_twist")
+            return
         if self._val["master_twist"].check(v):
             self._v_cmd = np.array(v)
             self.supervisor.feed("master_twist", time.monotonic())
@@ -219,7 +225,12 @@ class SlaveNode(Node):
             self._reject_log("master_twist")
 
     def _on_master_energy(self, data: bytes) -> None:
-        stamp, frame, seq, e_in, _e_out, x = parse_port_energy(data)
+        try:
+            stamp, frame, seq, e_in, _e_out, x = parse_port_energy(data)
+        except MalformedMessage as exc:
+            self._val["master_energy"].reject("malformed", str(exc))
+            self._reject_log("master_energy")
+            return
         if seq <= self._e_seq:  # newest sample wins by seq
             self._out_of_order += 1
             return
@@ -241,7 +252,12 @@ class SlaveNode(Node):
         self.supervisor.feed("master_energy", time.monotonic())
 
     def _on_robot_twist(self, data: bytes) -> None:
-        v = parse_twist(data, self.n_dof)
+        try:
+            v = parse_twist(data, self.n_dof)
+        except MalformedMessage as exc:
+            self._val["robot_twist"].reject("malformed", str(exc))
+            self._reject_log("robot_twist")
+            return
         if self._val["robot_twist"].check(v):
             self._robot_v = np.array(v)
             self.supervisor.feed("robot_twist", time.monotonic())
@@ -249,7 +265,12 @@ class SlaveNode(Node):
             self._reject_log("robot_twist")
 
     def _on_robot_wrench(self, data: bytes) -> None:
-        stamp, frame, f = parse_wrench_stamped(data, self.n_dof)
+        try:
+            stamp, frame, f = parse_wrench_stamped(data, self.n_dof)
+        except MalformedMessage as exc:
+            self._val["robot_wrench"].reject("malformed", str(exc))
+            self._reject_log("robot_wrench")
+            return
         if self._val["robot_wrench"].check(f, stamp_s=stamp, frame_id=frame, now_s=self._now_s()):
             self._robot_f = np.array(f)
             self.supervisor.feed("robot_wrench", time.monotonic())
