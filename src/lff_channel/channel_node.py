@@ -26,13 +26,7 @@ from typing import Any
 
 import numpy as np
 import rclpy
-from rcl_interfaces.msg import (
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
-    ParameterType,
-    SetParametersResult,
-)
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
@@ -41,45 +35,25 @@ from rclpy.publisher import Publisher
 from rclpy.subscription import Subscription
 from rclpy.timer import Timer
 
-from lff_channel.delay_line import ChannelConfigError, DelayLine, DelayModel, Delivered, MAX_DELAY_S
+from lff_channel.delay_line import ChannelConfigError, DelayLine, DelayModel, Delivered
+from lff_channel.params import CHANNEL_PARAMS, DIRECTIONS
+from lff_channel.params import DEFAULT_TOPICS as _SPEC_TOPICS
 from lff_channel.qos import CONTROL_PUB_QOS, DIAGNOSTICS_QOS, RELAY_SUB_QOS
+from lff_channel.ros_params import declare_specs
 
 __all__ = ["ChannelNode", "DIRECTIONS", "DEFAULT_TOPICS", "import_message_type", "main"]
 
-DIRECTIONS: tuple[str, ...] = ("forward", "backward")
-
-# (input, output) pairs; mirrored in config/channel.yaml.
+# (input, output) pairs per direction, from the ROS-free parameter specs (mirrored in config/lff.yaml)
 DEFAULT_TOPICS: dict[str, list[tuple[str, str]]] = {
-    "forward": [
-        ("/lff/master/to_slave/twist", "/lff/slave/from_master/twist"),
-        ("/lff/master/to_slave/wrench", "/lff/slave/from_master/wrench"),
-        ("/lff/master/to_slave/energy", "/lff/slave/from_master/energy"),
-    ],
-    "backward": [
-        ("/lff/slave/to_master/twist", "/lff/master/from_slave/twist"),
-        ("/lff/slave/to_master/wrench", "/lff/master/from_slave/wrench"),
-        ("/lff/slave/to_master/coupling_wrench", "/lff/master/from_slave/coupling_wrench"),
-        ("/lff/slave/to_master/energy", "/lff/master/from_slave/energy"),
-    ],
+    d: list(zip(*_SPEC_TOPICS[d])) for d in DIRECTIONS
 }
 
 STATS_TOPIC = "/lff/channel/stats"
 STATS_MSG_TYPE = "lff_interfaces/msg/ChannelStats"
 
-# DelayModel fields that are node parameters (name, description, upper bound); all lower bounds are 0.
-_MODEL_PARAMS: tuple[tuple[str, str, float], ...] = (
-    ("delay_s", "constant (mean) one-way delay [s]", MAX_DELAY_S),
-    ("jitter_s", "standard deviation of the Gaussian per-packet jitter, clipped to +-3 sigma [s]", 0.5),
-    ("loss", "probability that a message is dropped on purpose [1]", 1.0),
-    ("spike_period_s", "period of the delay spikes, 0 = no spikes [s]", 3600.0),
-    ("spike_duration_s", "length of each delay spike, <= spike_period_s [s]", 3600.0),
-    ("spike_delay_s", "extra delay during a spike [s]", MAX_DELAY_S),
-)
-_MODEL_DEFAULTS: dict[str, float] = {
-    "delay_s": 0.015, "jitter_s": 0.0, "loss": 0.0,
-    "spike_period_s": 0.0, "spike_duration_s": 0.0, "spike_delay_s": 0.0,
-}
-_MODEL_KEYS: tuple[str, ...] = tuple(name for name, _, _ in _MODEL_PARAMS) + ("reorder",)
+# DelayModel fields that are node parameters (per direction)
+_MODEL_FIELDS: tuple[str, ...] = ("delay_s", "jitter_s", "loss", "spike_period_s", "spike_duration_s", "spike_delay_s")
+_MODEL_KEYS: tuple[str, ...] = _MODEL_FIELDS + ("reorder",)
 
 # Applied delays kept per topic between two reports: bounds memory when stats_period_s is long
 # (p99 is then over the newest samples).
@@ -176,41 +150,8 @@ class ChannelNode(Node):
 
     # ---------------------------------------------------------------- parameters
     def _declare_parameters(self) -> None:
-        for direction in DIRECTIONS:
-            inputs = [a for a, _ in DEFAULT_TOPICS[direction]]
-            outputs = [b for _, b in DEFAULT_TOPICS[direction]]
-            # Topic lists are read-only: subscriptions and publishers are made once at start.
-            self.declare_parameter(f"{direction}.topics", inputs, ParameterDescriptor(
-                description=f"{direction} input topic names (relayed to {direction}.output_topics)",
-                type=ParameterType.PARAMETER_STRING_ARRAY, read_only=True))
-            self.declare_parameter(f"{direction}.output_topics", outputs, ParameterDescriptor(
-                description=f"{direction} output topic names, same length and order as {direction}.topics",
-                type=ParameterType.PARAMETER_STRING_ARRAY, read_only=True))
-            # Declared typed but unset by default (an empty list would be typed BYTE_ARRAY by rclpy).
-            self.declare_parameter(f"{direction}.types", Parameter.Type.STRING_ARRAY, ParameterDescriptor(
-                description=(f"optional message types (pkg/msg/Name) of {direction}.topics, same length; "
-                             "an empty entry or no list = discover the type from the graph"),
-                type=ParameterType.PARAMETER_STRING_ARRAY, read_only=True))
-            for name, desc, upper in _MODEL_PARAMS:
-                self.declare_parameter(f"{direction}.{name}", _MODEL_DEFAULTS[name], ParameterDescriptor(
-                    description=f"{direction}: {desc}", type=ParameterType.PARAMETER_DOUBLE,
-                    floating_point_range=[FloatingPointRange(from_value=0.0, to_value=upper, step=0.0)]))
-            self.declare_parameter(f"{direction}.reorder", False, ParameterDescriptor(
-                description=(f"{direction}: let jittered messages overtake each other [bool]; "
-                             "false = FIFO, a late message holds back the following ones"),
-                type=ParameterType.PARAMETER_BOOL))
-        self.declare_parameter("tick_rate_hz", 1000, ParameterDescriptor(
-            description="delivery timer rate [Hz]; delivery error is +-0.5/tick_rate_hz",
-            type=ParameterType.PARAMETER_INTEGER, read_only=True,
-            integer_range=[IntegerRange(from_value=100, to_value=5000, step=1)]))
-        self.declare_parameter("stats_period_s", 1.0, ParameterDescriptor(
-            description=f"period of the ChannelStats report on {STATS_TOPIC} [s]",
-            type=ParameterType.PARAMETER_DOUBLE,
-            floating_point_range=[FloatingPointRange(from_value=0.05, to_value=3600.0, step=0.0)]))
-        self.declare_parameter("seed", 0, ParameterDescriptor(
-            description="random seed of the loss and jitter draws (backward uses seed + 1) [1]",
-            type=ParameterType.PARAMETER_INTEGER, read_only=True,
-            integer_range=[IntegerRange(from_value=0, to_value=2**31 - 1, step=1)]))
+        # one source for names, defaults, units and ranges: the ROS-free specs (also the README tables)
+        declare_specs(self, CHANNEL_PARAMS)
 
     def _model_from_params(self, direction: str, pending: dict[str, Any] | None = None) -> DelayModel:
         """DelayModel from the current parameters, overridden by ``pending`` (raises ChannelConfigError)."""
@@ -221,7 +162,7 @@ class ChannelNode(Node):
             return pending[name] if name in pending else self.get_parameter(name).value
 
         return DelayModel(
-            **{name: float(value(name)) for name, _, _ in _MODEL_PARAMS}, reorder=bool(value("reorder"))
+            **{name: float(value(name)) for name in _MODEL_FIELDS}, reorder=bool(value("reorder"))
         )
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:

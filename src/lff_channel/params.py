@@ -41,13 +41,13 @@ def direction_specs(direction: str) -> list[ParamSpec]:
     return [
         ParamSpec(f"{p}.topics", list(inputs), f"Input topics relayed {label}", read_only=True),
         ParamSpec(f"{p}.output_topics", list(outputs), f"Output topics, one per input topic, {label}", read_only=True),
-        ParamSpec(f"{p}.types", [""], f"Optional message types per input topic (empty: discover from the graph)", read_only=True),
+        ParamSpec(f"{p}.types", [], f"Optional message types (pkg/msg/Name) per input topic; unset or an empty entry: discover from the graph", read_only=True, type_hint="string_array"),
         ParamSpec(f"{p}.delay_s", 0.015, f"Constant one-way delay {label}", "s", 0.0, MAX_DELAY_S),
         ParamSpec(f"{p}.jitter_s", 0.0, f"Gaussian delay jitter (std) {label}", "s", 0.0, 0.5),
         ParamSpec(f"{p}.reorder", False, f"Let jittered packets overtake each other {label}"),
         ParamSpec(f"{p}.loss", 0.0, f"Packet loss probability {label}", "1", 0.0, 1.0),
-        ParamSpec(f"{p}.spike_period_s", 0.0, f"Period of delay spikes (0 = none) {label}", "s", 0.0, 60.0),
-        ParamSpec(f"{p}.spike_duration_s", 0.0, f"Duration of each delay spike {label}", "s", 0.0, 60.0),
+        ParamSpec(f"{p}.spike_period_s", 0.0, f"Period of delay spikes (0 = none) {label}", "s", 0.0, 3600.0),
+        ParamSpec(f"{p}.spike_duration_s", 0.0, f"Duration of each delay spike, <= spike_period_s {label}", "s", 0.0, 3600.0),
         ParamSpec(f"{p}.spike_delay_s", 0.0, f"Extra delay during a spike {label}", "s", 0.0, MAX_DELAY_S),
     ]
 
@@ -56,9 +56,9 @@ CHANNEL_PARAMS: list[ParamSpec] = (
     direction_specs("forward")
     + direction_specs("backward")
     + [
-        ParamSpec("tick_rate_hz", 1000.0, "Delivery timer rate", "Hz", 100.0, 5000.0, read_only=True),
-        ParamSpec("stats_period_s", 1.0, "Period of the ChannelStats report", "s", 0.05, 60.0),
-        ParamSpec("seed", 0, "Seed of the jitter and loss random numbers", "", 0, 2**31 - 1, read_only=True),
+        ParamSpec("tick_rate_hz", 1000, "Delivery timer rate (delivery error +-0.5/tick_rate_hz)", "Hz", 100, 5000, read_only=True),
+        ParamSpec("stats_period_s", 1.0, "Period of the ChannelStats report on /lff/channel/stats", "s", 0.05, 3600.0),
+        ParamSpec("seed", 0, "Seed of the jitter and loss random numbers (backward uses seed + 1)", "", 0, 2**31 - 1, read_only=True),
     ]
 )
 

@@ -33,9 +33,12 @@ class ParamSpec:
     max: float | None = None
     read_only: bool = False
     choices: tuple[str, ...] = ()
+    type_hint: str = ""  # explicit kind where the default cannot tell (an empty list)
 
     @property
     def kind(self) -> str:
+        if self.type_hint:
+            return self.type_hint
         d = self.default
         if isinstance(d, bool):
             return "bool"

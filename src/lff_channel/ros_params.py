@@ -25,6 +25,7 @@ from dataclasses import dataclass
 from typing import Any, Generic, TypeVar
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult
+from rclpy.exceptions import ParameterUninitializedException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
@@ -104,7 +105,11 @@ def declare_specs(node: Node, specs: Iterable[ParamSpec]) -> dict[str, Value]:
 def read_values(node: Node, specs: Iterable[ParamSpec]) -> dict[str, Value]:
     out: dict[str, Value] = {}
     for spec in specs:
-        value = node.get_parameter(spec.name).value
+        try:
+            value = node.get_parameter(spec.name).value
+        except ParameterUninitializedException:  # typed but unset (an empty list default)
+            out[spec.name] = []
+            continue
         if isinstance(value, (list, tuple)) or type(value).__name__ == "array":
             value = list(value)
         out[spec.name] = value
