@@ -12,6 +12,9 @@ ROS         ?=
 PYTHON      ?=
 PYTEST_ARGS ?=
 RESULTS     ?= results/experiment
+# each main-job run records into its own directory (a bag directory is never overwritten); RUN_DIR=... to choose
+RUN_DIR     ?=
+RUN_ARGS    ?=
 
 # Empty ROS/PYTHON let scripts/setup_env.sh choose (ROS: the venv's mode, else wheels).
 export VENV BUILD_DIR ROS PYTHON
@@ -20,11 +23,11 @@ unexport _ROS_WHEELS_BOOTSTRAP_COMPLETE
 
 RUN := scripts/venv_exec.sh
 
-.PHONY: help setup test run bench clean distclean
+.PHONY: help setup test run experiment bench clean distclean
 
 help:
 	@sed -n '2,4p' Makefile | sed 's/^# *//'
-	@echo "  make run | make bench | make clean | make distclean"
+	@echo "  make run | make experiment | make bench | make clean | make distclean"
 
 setup:
 	@scripts/setup_env.sh
@@ -32,8 +35,15 @@ setup:
 test: setup
 	@scripts/run_tests.sh $(PYTEST_ARGS)
 
+# The main job: the bundled simulation, proposed method (logistic alpha + TDPA), whole paper trajectory at
+# 1 kHz, recorded as a rosbag2 bag; summary printed and written to $(RUN_DIR)/summary.json.
 run: setup
-	@test -x $(VENV)/bin/lff-experiment || { echo "lff-experiment is not installed in $(VENV) (src/lff_bringup/experiment.py missing?)" >&2; exit 1; }
+	@d="$(RUN_DIR)"; d="$${d:-results/run-$$(date +%Y%m%d-%H%M%S)}"; \
+	$(RUN) lff-bringup --record "$$d" $(RUN_ARGS) && \
+	$(RUN) lff-analyze "$$d" --out "$$d/analysis" && echo "figures and metrics from the bag: $$d/analysis"
+
+# The deterministic offline reproduction of the paper's experiments (results.json, CSV, figures, claims).
+experiment: setup
 	@$(RUN) lff-experiment --out $(RESULTS)
 
 bench: setup
