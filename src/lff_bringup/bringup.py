@@ -17,7 +17,8 @@ Order of a run:
     A dead node process (isolate) or a raising callback (compose) stops everything: exit 1 naming it.
  5. Stop cleanly (SIGINT, SIGTERM, SIGKILL with timeouts; no process left) and print / write the summary.
 
-Exit codes: 0 run completed or stopped by SIGINT/SIGTERM, 1 a node failed, 2 invalid configuration or
+Exit codes: 0 run completed or stopped by SIGINT/SIGTERM, 1 a node failed (or the trajectory did not
+finish within twice its planned time), 2 invalid configuration or
 usage, 3 start-up check failed (peers not matched in time, hardware inputs missing or wrongly framed).
 """
 
@@ -48,6 +49,10 @@ DEFAULT_SUMMARY = Path("results/bringup/summary.json")
 
 class StartupError(RuntimeError):
     """Start-up check failed (exit 3)."""
+
+
+class RunIncomplete(RuntimeError):
+    """The run did not reach its end (exit 1)."""
 
 
 def log(msg: str) -> None:
@@ -619,7 +624,12 @@ def _run_loop(state: RunState, spin: Any, check_failure: Any, finished: Any) -> 
         # --duration is exact; the trajectory's own end is awaited (it runs in device ticks, slower than
         # the wall clock when ticks are late), the wall-clock bound is only a fallback
         if plan.duration_s is not None and elapsed >= (plan.duration_s if plan.args.duration is not None
-                                                       else 1.5 * plan.duration_s + 5.0):
+                                                       else 2.0 * plan.duration_s + 10.0):
+            if plan.args.duration is None and plan.sim:
+                state.t_end = time.monotonic()
+                raise RunIncomplete(f"the trajectory did not finish within {elapsed:.1f} s (planned "
+                                    f"{plan.duration_s:.1f} s): the device sim's ticks are far too slow "
+                                    "(overloaded machine?) or its target topic is not seen")
             break
     state.t_end = time.monotonic()
     state.status = f"stopped by {state.stop.signal_name}" if state.stop.is_set() else "completed"
@@ -682,6 +692,11 @@ def run_compose(state: RunState) -> int:
         state.status = "start-up check failed"
         log(f"start-up check failed: {exc}")
         code = EXIT_STARTUP
+    except RunIncomplete as exc:
+        state.failure = str(exc)
+        state.status = "incomplete"
+        log(f"FAILED: {exc}")
+        code = EXIT_NODE_FAILED
     finally:
         state.t_end = state.t_end or time.monotonic()
         elapsed = state.t_end - (state.t_run or state.t_start)
@@ -878,6 +893,11 @@ def run_isolate(state: RunState) -> int:
         state.status = "start-up check failed"
         log(f"start-up check failed: {exc}")
         code = EXIT_STARTUP
+    except RunIncomplete as exc:
+        state.failure = str(exc)
+        state.status = "incomplete"
+        log(f"FAILED: {exc}")
+        code = EXIT_NODE_FAILED
     finally:
         state.t_end = state.t_end or time.monotonic()
         sup.stop_all(order=["master_device_sim", "master_controller", "channel", "slave", G.RECORDER.name])
