@@ -301,12 +301,14 @@ def test_discovery_range_and_static_peers(topo, case):
 
 
 # ----------------------------------------------------------------------------------- lff graph split
-# Observer (run as this file's "observe" role inside a namespace): raw subscriptions to the diagnostics
-# topics (RELIABLE, deep history: every sample, also over the lossy link), decoded after the run.
-#  - e_obs_channel of MasterState / SlaveState: the channel TDPA observers (W_M, W_S), min over the run;
-#  - optional: one-way delay of a relayed topic from its header stamps (valid here because all
-#    namespaces share one clock; across real hosts it needs synchronised clocks, docs/multihost.md).
-def _observe_role(topics_arg: str, duration_s: float, out: str) -> int:
+# Observer (this file's "observe" role, one per namespace, each on its own side: it adds no traffic to
+# the link): a raw RELIABLE subscription with deep history to MasterState (master side) or SlaveState
+# (slave side), decoded after the run:
+#  - e_obs_channel: the channel TDPA observers W_M / W_S on every sample, min over the run;
+#  - the series x_m(t) (master) and x_cmd(t) (slave: the delayed x_m it received) by header stamp, from
+#    which the test estimates the forward delay the slave really lived with (stamps of two hosts: valid
+#    here because all namespaces share one clock; across real hosts it needs synchronised clocks).
+def _observe_role(kind: str, duration_s: float, out: str) -> int:
     import signal as _signal
 
     import rclpy
@@ -317,16 +319,10 @@ def _observe_role(topics_arg: str, duration_s: float, out: str) -> int:
     from rclpy.serialization import deserialize_message
     from rclpy.signals import SignalHandlerOptions
 
-    from geometry_msgs.msg import WrenchStamped
-    from lff_interfaces.msg import MasterState, OperatorTarget, SlaveState
+    from lff_interfaces.msg import MasterState, SlaveState
 
-    kinds = {"master_state": ("/lff/master/state", MasterState), "slave_state": ("/lff/slave/state", SlaveState),
-             "target": ("/lff/operator/target", OperatorTarget),
-             "fwd_wrench": ("/lff/slave/from_master/wrench", WrenchStamped),
-             "bwd_wrench": ("/lff/master/from_slave/wrench", WrenchStamped)}
-    wanted = [k for k in topics_arg.split(",") if k]
-    want_metrics = "metrics" in wanted
-    wanted = [k for k in wanted if k != "metrics"]
+    topic, cls, series_field = {"master_state": ("/lff/master/state", MasterState, "position"),
+                                "slave_state": ("/lff/slave/state", SlaveState, "x_cmd")}[kind]
     stop = {"flag": False}
     _signal.signal(_signal.SIGTERM, lambda *_: stop.update(flag=True))
     _signal.signal(_signal.SIGINT, lambda *_: stop.update(flag=True))
@@ -335,84 +331,88 @@ def _observe_role(topics_arg: str, duration_s: float, out: str) -> int:
     node = rclpy.create_node("lffmh_observer", context=ctx, start_parameter_services=False)
     ex = EventsExecutor(context=ctx)
     ex.add_node(node)
-    rel = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+    qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5000, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.VOLATILE)
-    be = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT)
-    bufs: dict[str, list] = {}
-    clock = node.get_clock()
-    for k in wanted:
-        topic, cls = kinds[k]
-        buf: list = []
-        bufs[k] = buf
-        if k.endswith("_wrench"):  # receive time matters: stamp it in the callback
-            node.create_subscription(cls, topic, lambda m, b=buf: b.append((clock.now().nanoseconds, m)), be)
-        else:
-            node.create_subscription(cls, topic, buf.append, rel, raw=True)
+    buf: list[bytes] = []
+    node.create_subscription(cls, topic, buf.append, qos, raw=True)
     t_end = time.monotonic() + duration_s
     try:
         while not stop["flag"] and time.monotonic() < t_end:
             ex.spin_once(timeout_sec=0.1)
     except ExternalShutdownException:
         pass
-    res: dict[str, Any] = {}
-    for k, buf in bufs.items():
-        topic, cls = kinds[k]
-        if k.endswith("_wrench"):
-            d = [(t_ns - (m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec)) * 1e-9 for t_ns, m in buf]
-            res[k] = {"delay_s": N.summarize(d)}
-            continue
-        msgs = [deserialize_message(b, cls) for b in buf]
-        r: dict[str, Any] = {"n": len(msgs)}
-        if k in ("master_state", "slave_state"):
-            active = [m for m in msgs if getattr(m, "state", "active") == "active"]
-            obs = [min(m.e_obs_channel) for m in msgs if len(m.e_obs_channel)]
-            r["e_obs_channel_min_J"] = min(obs) if obs else None
-            r["e_obs_channel_final_J"] = obs[-1] if obs else None
-            r["n_active"] = len(active)
-            r["states"] = sorted({getattr(m, "state", "") for m in msgs})
-            seqs = [int(m.seq) for m in msgs]
-            r["seq_gaps"] = int(sum(1 for x, y in zip(seqs, seqs[1:]) if y != x + 1))
-            if k == "slave_state":
-                f_e = [m.f_e[0] for m in msgs if len(m.f_e)]
-                r["peak_fe_N"] = max(f_e) if f_e else None
-        res[k] = r
-    if want_metrics:
-        res["metrics"] = _observer_metrics(bufs)
-    from lff_bringup.graph import jsonable
-
-    Path(out).write_text(json.dumps(jsonable(res), indent=1))
+    msgs = [deserialize_message(b, cls) for b in buf]
+    r: dict[str, Any] = {"n": len(msgs)}
+    with_obs = [m for m in msgs if len(m.e_obs_channel)]
+    obs = [min(m.e_obs_channel) for m in with_obs]
+    r["e_obs_channel_min_J"] = min(obs) if obs else None
+    r["e_obs_channel_final_J"] = obs[-1] if obs else None
+    r["below_1e-9"] = int(sum(1 for o in obs if o < -1e-9))
+    if obs:
+        i_min = min(range(len(obs)), key=obs.__getitem__)
+        mm = with_obs[i_min]
+        r["at_min"] = {"seq": int(mm.seq), "state": getattr(mm, "state", "")}
+        for f in ("beta", "velocity", "f_m", "f_e", "f_c", "position", "x_cmd"):
+            if hasattr(mm, f) and len(getattr(mm, f)):
+                r["at_min"][f] = float(getattr(mm, f)[0])
+        # the first sample below -1e-9 J and what the run did around it
+        bad = [k for k, o in enumerate(obs) if o < -1e-9]
+        if bad:
+            k0 = bad[0]
+            r["first_below"] = {"seq": int(with_obs[k0].seq), "value_J": obs[k0],
+                                "state": getattr(with_obs[k0], "state", ""),
+                                "prev_J": obs[k0 - 1] if k0 else None,
+                                "beta": [float(with_obs[k].beta[0]) for k in range(max(0, k0 - 3), min(len(obs), k0 + 3))]
+                                if hasattr(with_obs[k0], "beta") else None,
+                                "velocity": [float(with_obs[k].velocity[0]) for k in range(max(0, k0 - 3), min(len(obs), k0 + 3))]}
+    r["states"] = sorted({getattr(m, "state", "") for m in msgs} - {""})
+    seqs = [int(m.seq) for m in msgs]
+    r["seq_gaps"] = int(sum(1 for x, y in zip(seqs, seqs[1:]) if y != x + 1))
+    r["series"] = {"t": [m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in msgs],
+                   "x": [float(getattr(m, series_field)[0]) if len(getattr(m, series_field)) else float("nan")
+                         for m in msgs]}
+    Path(out).write_text(json.dumps(r).replace("NaN", "null"))
     ex.shutdown()
     node.destroy_node()
     ctx.try_shutdown()
     return 0
 
 
-def _observer_metrics(bufs: dict[str, list]) -> dict[str, Any]:
-    """The bringup summary's metrics computed from the observed state topics (what ``--isolate`` does;
-    ``--compose`` with the slave on another host has no slave object to take them from)."""
-    try:
-        from lff_bringup import bringup as B
-        from lff_bringup import graph as G
-        from rclpy.serialization import deserialize_message
+def forward_delay(obs_master: dict[str, Any], obs_slave: dict[str, Any]) -> dict[str, float]:
+    """The forward delay T_f with x_cmd(t) = x_m(t - T_f): the shift (0..80 ms, 0.25 ms steps) that
+    minimises the RMS difference over the run. A content-based estimate from both hosts' stamps."""
+    import numpy as np
 
-        from lff_interfaces.msg import MasterState, OperatorTarget, SlaveState
-
-        plan = B.prepare(json.loads(os.environ.get("LFF_MH_BRINGUP_ARGS", "[]")))
-        cls = {G.T_MASTER_STATE: (MasterState, "master_state"), G.T_SLAVE_STATE: (SlaveState, "slave_state"),
-               G.T_TARGET: (OperatorTarget, "target")}
-
-        class _Mon:  # the part of bringup.Monitor that traces_from_topics uses
-            @staticmethod
-            def decoded(topic):
-                c, k = cls[topic]
-                return [deserialize_message(b, c) for b in bufs.get(k, [])]
-
-        master, slave, device = B.traces_from_topics(_Mon())
-        return B.live_metrics(plan.values, master, slave, device, plan.method[1])
-    except Exception as e:  # noqa: BLE001 - reported, the test decides
-        return {"error": f"{type(e).__name__}: {e}"}
+    tm = np.asarray(obs_master["series"]["t"], float)
+    xm = np.asarray([np.nan if v is None else v for v in obs_master["series"]["x"]], float)
+    ts = np.asarray(obs_slave["series"]["t"], float)
+    xs = np.asarray([np.nan if v is None else v for v in obs_slave["series"]["x"]], float)
+    om, os_ = np.argsort(tm), np.argsort(ts)
+    tm, xm, ts, xs = tm[om], xm[om], ts[os_], xs[os_]
+    ok_m, ok_s = np.isfinite(xm), np.isfinite(xs)
+    tm, xm, ts, xs = tm[ok_m], xm[ok_m], ts[ok_s], xs[ok_s]
+    shifts = np.arange(0.0, 0.080, 0.00025)
+    best = (float("inf"), float("nan"))
+    for d in shifts:
+        sel = (ts - d >= tm[0]) & (ts - d <= tm[-1])
+        if sel.sum() < 1000:
+            continue
+        err = float(np.sqrt(np.mean((np.interp(ts[sel] - d, tm, xm) - xs[sel]) ** 2)))
+        best = min(best, (err, float(d)))
+    return {"delay_s": best[1], "rms_m": best[0], "amplitude_m": float(np.std(xm))}
 
 
+# Nice level of the graph# Nice level of the graph's processes (LFF_MULTIHOST_NICE, default 0). On a machine shared with other
+# load, e.g. -5 gives the emulated hosts priority, as if they had CPUs of their own; CI runs alone.
+_NICE = int(os.environ.get("LFF_MULTIHOST_NICE", "0") or 0)
+# SCHED_FIFO priority of the graph's processes (lff-bringup --rt-priority; LFF_MULTIHOST_RT, default 50,
+# 0 = off). Each emulated host here shares 2 cores with the other one, the relay, the observers and
+# whatever else runs; a real host has its CPUs to itself. Without it the 1 kHz loops fell to 450-850 Hz
+# and tripped their 20 ms watchdogs on this shared machine, which measures the machine, not the network.
+# The relay runs above it (RELAY_RT), so the emulated wire is never preempted by the hosts.
+_RT = int(os.environ.get("LFF_MULTIHOST_RT", "50") or 0)
+RELAY_RT = min(99, _RT + 10) if _RT else 10
+_OBS_RT = max(1, _RT - 10) if _RT else 0  # observers: below the loops, above ordinary load
 _BRINGUP_DURATION_S = float(os.environ.get("LFF_MULTIHOST_DURATION_S", "0") or 0)  # 0: whole trajectory
 
 
@@ -429,29 +429,28 @@ def _bringup(topo: N.Topology, ns: str, only: str, out_dir: Path, env: dict[str,
             "--summary", str(out_dir / f"summary_{only.replace(',', '_')}.json"), *_bringup_args(sets)]
     if duration_s:
         argv += ["--duration", repr(duration_s)]
-    return topo.spawn(ns, argv, name=f"bringup_{only.replace(',', '_')}", env=env, cwd=str(out_dir))
+    if _RT > 0:
+        argv += ["--rt-priority", str(_RT)]
+    return topo.spawn(ns, argv, name=f"bringup_{only.replace(',', '_')}", env=env, cwd=str(out_dir), nice=_NICE)
 
 
 def split_run(topo: N.Topology, ns_master: str, ns_slave: str, out_dir: Path, *, sets: list[str] = (),
-              env_extra: dict[str, str] | None = None, observe_delay: bool = False,
+              env_extra: dict[str, str] | None = None,
               timeout_s: float = 240.0) -> dict[str, Any]:
     """``lff-bringup --only slave`` in ``ns_slave`` and ``--only master,channel`` in ``ns_master`` (the
     same namespace for a single-host run); observers on both sides; returns the summaries and the
     observations. Processes are stopped (process groups) before returning, also on failure."""
     out_dir.mkdir(parents=True, exist_ok=True)
     env = _child_env({"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET", **(env_extra or {})})
-    env["LFF_MH_BRINGUP_ARGS"] = json.dumps(_bringup_args(list(sets)))
     me = str(Path(__file__).resolve())
     obs_s = out_dir / "observe_slave_side.json"
     obs_m = out_dir / "observe_master_side.json"
     procs = []
     try:
-        if observe_delay:  # slave side: the delay the slave sees (stamps) and its own observer, locally
-            procs.append(topo.spawn(ns_slave, [sys.executable, me, "observe", "slave_state,fwd_wrench",
-                                               repr(timeout_s), str(obs_s)], name="observe_s", env=env))
-        # master side: every MasterState, SlaveState (over the link), OperatorTarget -> observers + metrics
-        procs.append(topo.spawn(ns_master, [sys.executable, me, "observe", "master_state,slave_state,target,metrics",
-                                            repr(timeout_s), str(obs_m)], name="observe_m", env=env))
+        procs.append(topo.spawn(ns_slave, [sys.executable, me, "observe", "slave_state", repr(timeout_s), str(obs_s)],
+                                name="observe_s", env=env, nice=_NICE, rt_priority=_OBS_RT))
+        procs.append(topo.spawn(ns_master, [sys.executable, me, "observe", "master_state", repr(timeout_s), str(obs_m)],
+                                name="observe_m", env=env, nice=_NICE, rt_priority=_OBS_RT))
         # The slave side has no trajectory of its own (the device sim is on the other host): it gets a
         # long, bounded duration and is stopped by SIGTERM once the master side has finished (exit 0).
         slave = _bringup(topo, ns_slave, "slave", out_dir, env, list(sets), duration_s=timeout_s)
@@ -467,7 +466,7 @@ def split_run(topo: N.Topology, ns_master: str, ns_slave: str, out_dir: Path, *,
             rc_s = slave.wait(30.0)
         for p in procs:
             if p is not slave and p is not master:
-                p.stop(grace_s=15.0)  # SIGTERM: the observers write their JSON
+                p.stop(grace_s=90.0)  # SIGTERM: the observers decode, compute and write their JSON
         res: dict[str, Any] = {"rc_master": rc_m, "rc_slave": rc_s, "wall_s": wall,
                                "log_master": master.log()[-4000:], "log_slave": slave.log()[-4000:]}
         for key, path in (("summary_master", out_dir / "summary_master_channel.json"),
@@ -481,20 +480,15 @@ def split_run(topo: N.Topology, ns_master: str, ns_slave: str, out_dir: Path, *,
 
 
 def _metrics(res: dict[str, Any]) -> dict[str, Any]:
-    """The master side's summary metrics; the observer's (same computation, from the state topics) when
-    the summary has none."""
-    s = res.get("summary_master") or {}
-    m = s.get("metrics") or {}
-    if "rmse_free_N" in m:
-        return dict(m, source="bringup summary")
-    o = (res.get("observe_master") or {}).get("metrics") or {}
-    return dict(o, source="observer (state topics)") if o else {}
+    """The master side's summary metrics (computed by lff-bringup from the state topics)."""
+    return (res.get("summary_master") or {}).get("metrics") or {}
 
 
 def _brief(res: dict[str, Any]) -> dict[str, Any]:
     m = _metrics(res)
-    keys = ("rmse_free_N", "rmse_contact_N", "stable", "peak_fe_N", "contact_episodes", "passivity_violation_J",
-            "samples", "source", "error")
+    keys = ("rmse_free_N", "rmse_contact_N", "stable", "peak_fe_N", "contact_episodes", "contact_onsets",
+            "hf_coupling_force_rms_N", "passivity_violation_J",
+            "samples", "error")
     out = {k: m.get(k) for k in keys}
     sm = res.get("summary_master") or {}
     out["status"] = sm.get("status")
@@ -506,26 +500,29 @@ def _brief(res: dict[str, Any]) -> dict[str, Any]:
                       for d in ("forward", "backward")}
     for side in ("observe_master", "observe_slave"):
         o = res.get(side) or {}
-        out[side] = {k: v for k, v in o.items() if k != "metrics"}
+        out[side] = {k: v for k, v in o.items() if k != "series"}
+    if res.get("observe_master") and res.get("observe_slave"):
+        out["forward_delay"] = forward_delay(res["observe_master"], res["observe_slave"])
     out["wall_s"] = res.get("wall_s")
     return out
 
 
-def _assert_teleop_ok(res: dict[str, Any], label: str) -> dict[str, Any]:
+def _assert_teleop_ok(res: dict[str, Any], label: str, require_stable: bool = True) -> dict[str, Any]:
     assert res["rc_master"] == 0 and res["rc_slave"] == 0, (label, res["log_master"][-2500:], res["log_slave"][-2500:])
     sm = res["summary_master"]
     assert sm and sm["status"] == "completed", (label, sm and sm.get("status"), res["log_master"][-2500:])
     m = _metrics(res)
     assert "rmse_free_N" in m, (label, m)
-    assert m["stable"], (label, m)
+    if require_stable:
+        assert m["stable"], (label, m)
+    # contact reached and held: no bouncing (at most 3 force onsets per push), forces bounded
     assert m["contact_episodes"] >= 1 and m["peak_fe_N"] > 5.0, (label, m)
+    assert m["contact_onsets"] <= 3 * m["contact_episodes"], (label, m)
+    assert m["peak_fe_N"] < 200.0, (label, m)
     # the channel TDPA keeps both ports passive: W_M, W_S never below -1e-9 J (every sample observed)
-    for side, key in (("observe_master", "master_state"), ("observe_master", "slave_state"),
-                      ("observe_slave", "slave_state")):
-        if side == "observe_slave" and not res.get(side):
-            continue  # not observed in this run (the master side saw every SlaveState over the link)
-        o = (res[side] or {}).get(key) or {}
-        assert o.get("n", 0) > 1000, (label, side, o)
+    for side in ("observe_master", "observe_slave"):
+        o = {k: v for k, v in (res[side] or {}).items() if k != "series"}
+        assert o.get("n", 0) > 0.9 * 20_000, (label, side, o)  # ~every 1 kHz sample of a ~23 s run
         assert o["e_obs_channel_min_J"] is not None and o["e_obs_channel_min_J"] >= -1e-9, (label, side, o)
     return m
 
@@ -608,13 +605,18 @@ def test_split_across_veth(topo, tmp_path):
     _record("veth", res)
     print("[multihost] veth link counters:", json.dumps(res["link"]))
     m = _assert_teleop_ok(res, "veth")
-    # DDS data really crossed the link as UDP: every sample the channel forwarded to the slave left A
-    # through the veth, every sample of the slave the channel received came in through it
+    # DDS data really crossed the link as UDP: the samples the channel forwarded to the slave left A
+    # through the veth, the slave's samples the channel received came in through it. One datagram per
+    # sample, give or take: RTPS may pack several DATA submessages into one datagram (seen: 10 of 131k
+    # fewer datagrams than samples), and discovery/heartbeats add a few; so >= 98 % of the count.
     ch = res["summary_master"]["channel"]
     assert ch["forward"]["forwarded"] > 3 * 15_000, ch["forward"]
-    assert nft["udp_out"] >= ch["forward"]["forwarded"], (nft, ch["forward"])
-    assert nft["udp_in"] >= ch["backward"]["received"] > 4 * 15_000, (nft, ch["backward"])
+    assert ch["backward"]["received"] > 4 * 15_000, ch["backward"]
+    assert nft["udp_out"] >= 0.98 * ch["forward"]["forwarded"], (nft, ch["forward"])
+    assert nft["udp_in"] >= 0.98 * ch["backward"]["received"], (nft, ch["backward"])
     assert res["link"]["tx_packets"] >= nft["udp_out"] and res["link"]["rx_packets"] >= nft["udp_in"]
+    fwd = forward_delay(res["observe_master"], res["observe_slave"])
+    assert 0.015 - 1e-3 <= fwd["delay_s"] <= 0.015 + 4e-3, fwd  # channel 15 ms + veth + tick phase
     lo_ref, hi_ref = _offline_band((0.0, 3e-3))
     for key in ("rmse_free_N", "rmse_contact_N"):
         lo, hi = sorted((lo_ref[key], hi_ref[key]))
@@ -626,32 +628,54 @@ def test_split_across_veth(topo, tmp_path):
             assert abs(m[key] - r) <= 0.15 * r + 0.1, (key, m[key], "single host", r)
 
 
+LOSSY_CASES = [
+    # id, channel delay [s] (per direction, emulated on top of the link), offline band of extra delay [s]
+    ("channel15ms_on_top", None, (12e-3, 21e-3)),
+    ("link_only", 0.0, (-3e-3, 6e-3)),  # loop delay = the link's 12..18 ms (+ <= 3 ms): 12..21 ms
+]
+
+
 @pytest.mark.netns
 @pytest.mark.ros
 @pytest.mark.slow
 @needs_netns
 @needs_graph
-def test_split_across_delayed_lossy_link(topo, tmp_path):
-    """The issue's run: 15 ms +- 3 ms of real link delay each way (user-space relay), 1 % loss each way
-    (nftables), and the channel's own 15 ms emulated on top: stable contact, both channel TDPA observers
-    >= -1e-9 J all run long, RMSE reported against the no-extra-delay runs.
+@pytest.mark.parametrize("case", LOSSY_CASES, ids=[c[0] for c in LOSSY_CASES])
+def test_split_across_delayed_lossy_link(topo, tmp_path, case):
+    """The issue's run: 15 ms +- 3 ms of real link delay each way (user-space relay, measured by the relay
+    and by header stamps), 1 % loss each way (nftables, counted), master side in A, slave side in B.
 
-    The RMSE is checked against the offline reference of the same config with the delay the loop really
-    has: channel 15 ms + link 12..18 ms (+ up to 3 ms of tick phase and DDS hops), i.e. lockstep runs
-    with +12 ms and +21 ms per direction, widened by 25 % + 0.2 N (lost samples are held, not
-    retransmitted: the controllers see a slightly staler signal than the lockstep channel gives)."""
+    ``channel15ms_on_top``: the channel keeps emulating its configured 15 ms, so the loop runs with
+    ~30 ms each way (60 ms round trip). Checked: both channel TDPA observers >= -1e-9 J on every
+    sample, bounded, contact reached and held (no bouncing: at most 3 onsets per push), RMSE inside the
+    offline band of the same config at the delay the loop really has (channel 15 ms + link 12..18 ms +
+    up to 3 ms of tick phase and DDS hops: lockstep with +12 and +21 ms per direction), widened by 25 % +
+    0.2 N because lost samples are held, not retransmitted. The metric's full ``stable`` flag (which
+    also bounds the coupling force's >20 Hz content at 2 N RMS) is reported, not required: the offline
+    lockstep of this config at 30 ms each way already exceeds it (TDPA chatter, ~3 N RMS), so passivity
+    is what the TDPA guarantees there, not smoothness.
+
+    ``link_only``: the channel's own delay set to 0, the real link is the delay (the deployment the
+    issue describes: the network makes the delay): fully ``stable`` required, RMSE against the offline
+    band around 15 ms (lockstep at -3..+6 ms) and reported against the no-extra-delay runs.
+    """
+    label, channel_delay, band = case
+    sets = []
+    if channel_delay is not None:
+        sets = [f"channel.forward.delay_s={channel_delay!r}", f"channel.backward.delay_s={channel_delay!r}"]
     a, b = topo.add_ns("a"), topo.add_ns("b")
-    link = topo.relay_link(a, b, delay_s=0.015, jitter_s=0.003, seed=11)
+    link = topo.relay_link(a, b, delay_s=0.015, jitter_s=0.003, seed=11, rt_priority=RELAY_RT)
     topo.nft_link(a, link.if_a, loss=0.01)
     topo.nft_link(b, link.if_b, loss=0.01)
     probe = N.measure_link(topo, link, count=1000, interval_s=0.001)
-    res = split_run(topo, a, b, tmp_path / "relay", observe_delay=True)
+    res = split_run(topo, a, b, tmp_path / label, sets=sets)
     relay = topo.stop_relay(link)
-    res["link"] = {"probe": probe, "relay": {k: relay[k] for k in ("ab", "ba", "realtime")} if relay else None,
+    res["link"] = {"probe": probe, "relay": {k: relay.get(k) for k in ("ab", "ba", "realtime", "cpu_fraction")}
+                   if relay else None,
                    "nft": {"a": topo.nft_counters(a), "b": topo.nft_counters(b)}}
-    _record("relay_15ms_3ms_1pct", res)
+    _record(f"relay_{label}", res)
     print("[multihost] relay link:", json.dumps(res["link"], indent=1))
-    m = _assert_teleop_ok(res, "relay")
+    m = _assert_teleop_ok(res, label, require_stable=channel_delay is not None and channel_delay == 0.0)
     # the link was what it should be while the graph ran
     nft = res["link"]["nft"]
     for side in ("a", "b"):
@@ -660,23 +684,26 @@ def test_split_across_delayed_lossy_link(topo, tmp_path):
     for d in ("ab", "ba"):
         st = relay[d]
         assert abs(st["delay_mean_s"] - 0.015) < 1e-3 and st["delay_max_s"] <= 0.018 + 1e-6, st
-    # the delay the slave really saw (header stamps; one clock on this machine): channel + link
-    fwd = res["observe_slave"]["fwd_wrench"]["delay_s"]
-    assert 0.027 <= fwd["p50"] <= 0.036, fwd
-    # reference: offline band at the loop's real delay, and the runs without link delay
-    lo_ref, hi_ref = _offline_band((12e-3, 21e-3))
+    # the forward delay the slave really lived with (x_cmd vs x_m by stamps, one clock here): channel
+    # + link (+ ~1-2 ms of tick phase and DDS)
+    fwd = forward_delay(res["observe_master"], res["observe_slave"])
+    expect = (0.015 if channel_delay is None else channel_delay) + 0.015
+    assert expect - 2e-3 <= fwd["delay_s"] <= expect + 5e-3, fwd
+    # offline reference: the default config (channel 15 ms) with the band's extra delay, i.e. the total
+    # one-way delay of this live loop (its channel share plus the link's 12..18 ms)
+    lo_ref, hi_ref = _offline_band(band)
     base = _RUNS.get("veth") or _RUNS.get("single_host")
     for key in ("rmse_free_N", "rmse_contact_N"):
         lo, hi = sorted((lo_ref[key], hi_ref[key]))
         margin = 0.25 * lo + 0.2
-        line = f"[multihost] {key}: relay {m[key]:.3f} N, offline band [{lo:.3f}, {hi:.3f}] N"
-        if base:
-            line += f", no extra delay {_metrics(base)[key]:.3f} N"
+        line = f"[multihost] {label} {key}: {m[key]:.3f} N, offline band [{lo:.3f}, {hi:.3f}] N"
+        if base and _metrics(base).get(key) is not None:
+            line += f", no extra delay (live) {_metrics(base)[key]:.3f} N"
         print(line)
         assert lo - margin <= m[key] <= hi + margin, (key, m[key], lo, hi)
 
 if __name__ == "__main__":
-    # helper roles: "echo|ping DURATION COUNT RATE OUT" (DDS ping-pong), "observe TOPICS DURATION OUT"
+    # helper roles: "echo|ping DURATION COUNT RATE OUT" (DDS ping-pong), "observe KIND DURATION OUT"
     if sys.argv[1] == "observe":
         sys.exit(_observe_role(sys.argv[2], float(sys.argv[3]), sys.argv[4]))
     r, d, c, rate, o = sys.argv[1:6]

@@ -45,6 +45,7 @@ import json
 import math
 import os
 import random
+import resource
 import select
 import signal
 import struct
@@ -407,6 +408,9 @@ def main(argv: list[str] | None = None) -> int:
             relay.run(duration_s=a.duration or None, wake_fd=rpipe)
         rep = relay.report()
         rep["signal"] = stopped["sig"]
+        ru = resource.getrusage(resource.RUSAGE_SELF)
+        rep["cpu_s"] = ru.ru_utime + ru.ru_stime
+        rep["cpu_fraction"] = rep["cpu_s"] / max(rep["runtime_s"], 1e-9)
         rep["realtime"] = rt
         text = json.dumps(rep, indent=1, default=str)
         if a.stats:

@@ -380,18 +380,26 @@ table inet {NFT_TABLE} {{
         return d
 
     def spawn(self, ns: str, argv: Sequence[str], *, name: str, env: Mapping[str, str] | None = None,
-              cwd: str | os.PathLike | None = None, private_shm: bool = True) -> ManagedProcess:
+              cwd: str | os.PathLike | None = None, private_shm: bool = True,
+              nice: int = 0, rt_priority: int = 0) -> ManagedProcess:
         """Start ``argv`` inside ``ns`` in a new session; stdout+stderr go to ``<workdir>/<name>.log``.
 
         ``private_shm``: give the namespace its own ``/dev/shm`` (a directory of the workdir, the same
         for every process of that namespace, bind-mounted in the private mount namespace that
         ``ip netns exec`` makes). Without it, namespaces on one machine share ``/dev/shm``: UDP ports are
         per namespace but Fast DDS's shared-memory ports (``/dev/shm/fastrtps_port<N>``) are not, so
-        participants of two "hosts" that picked the same participant id collide there and discovery
-        fails intermittently; two real hosts never share memory.
+        participants of two "hosts" could meet in files no two real hosts share.
+
+        ``nice``: run at this nice level (negative needs root): emulated hosts that share this machine's
+        CPUs with unrelated load can be given priority, as if they had CPUs of their own.
+        ``rt_priority``: run SCHED_FIFO at this priority (``chrt -f``; 0: normal scheduling).
         """
         log_path = str(self.workdir / f"{name}.log")
         cmd = ["ip", "netns", "exec", ns]
+        if rt_priority:
+            cmd += ["chrt", "-f", str(int(rt_priority))]
+        elif nice:
+            cmd += ["nice", "-n", str(int(nice))]
         if private_shm:
             cmd += ["sh", "-c", 'mount --bind "$0" /dev/shm && exec "$@"', str(self.host_shm(ns))]
         cmd += list(argv)
