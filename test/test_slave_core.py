@@ -168,3 +168,14 @@ def test_virtual_slave_semi_implicit_euler() -> None:
 def test_invalid_slave_parameters(cls, kwargs) -> None:
     with pytest.raises(SlaveParamError):
         cls(**kwargs)
+
+
+def test_faded_force_is_what_the_port_books() -> None:
+    # F_c = K_p (x_cmd - x_s) = 1000 N/m * 0.01 m = 10 N, faded to 50 % -> 5 N acts; V_s = 0.1 m/s
+    # energy out of the channel over dt = 1 ms: 5 N * 0.1 m/s * 1e-3 s = 5e-4 J (not the unfaded 1e-3 J)
+    ctrl = SlaveController(1)
+    p = SlaveControllerParams(kp_N_m=1000.0, kd_Ns_m=0.0, tdpa=False)
+    step = ctrl.step(p, x_cmd=np.array([0.01]), v_cmd=np.array([0.0]), x_s=np.array([0.0]), v_s=np.array([0.1]),
+                     dt=1e-3, fade=0.5)
+    assert step.f_c[0] == pytest.approx(5.0)
+    assert ctrl.energy.e_out[0] == pytest.approx(5e-4)

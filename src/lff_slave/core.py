@@ -95,9 +95,14 @@ class SlaveController:
         x_s: FloatArray,
         v_s: FloatArray,
         dt: float,
+        fade: float = 1.0,
     ) -> SlaveStep:
+        """One tick; ``fade`` (0..1, safety supervisor) scales the force before the PC and the energy
+        booking, so the port books the force that actually acts."""
         f_c = params.kp_N_m * (x_cmd - x_s) + params.kd_Ns_m * (v_cmd - v_s)
         f_c = np.minimum(np.maximum(f_c, -params.force_limit_N), params.force_limit_N)
+        if fade < 1.0:
+            f_c = f_c * max(fade, 0.0)
         limited = np.zeros(self.n_dof, dtype=bool)
         if params.tdpa:
             budget = np.maximum(self.energy.observer() + params.e0_J, 0.0)

@@ -294,7 +294,7 @@ class SlaveNode(Node):
                 self.get_logger().warning(f"state {tr.previous} -> {tr.state}: {tr.reason}")
         self._state_out = out
 
-        self.controller.energy.receive(self._e_m)
+        self.controller.receive_master_energy(cfg.controller, self._e_m, now)
         x_cmd = self._x_cmd                   # held when the master is silent
         v_cmd = self._v_cmd * out.slave_fade  # -> 0 when the master is silent: the slave holds x_cmd
         if self.hardware:
@@ -305,8 +305,8 @@ class SlaveNode(Node):
         else:
             x_s, v_s = self.plant.x, self.plant.v
             f_e = wall_force(cfg.wall, x_s, v_s)
-        ss = self.controller.step(cfg.controller, x_cmd=x_cmd, v_cmd=v_cmd, x_s=x_s, v_s=v_s, dt=self.dt)
-        f_c = ss.f_c * out.fade if out.fade < 1.0 else ss.f_c
+        ss = self.controller.step(cfg.controller, x_cmd=x_cmd, v_cmd=v_cmd, x_s=x_s, v_s=v_s, dt=self.dt, fade=out.fade)
+        f_c = ss.f_c
         if not np.all(np.isfinite(f_c)):
             f_c = self._zero
             self.estop.trigger("non-finite coupling force")
