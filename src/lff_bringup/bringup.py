@@ -677,8 +677,10 @@ def run_compose(state: RunState) -> int:
             device.start()
         cpu_run0 = G.cpu_seconds()
         if not state.stop.is_set():
+            # an explicit --duration is exact (the graph keeps running after the trajectory's end)
             _run_loop(state, spin, check_failure,
-                      (lambda: bool(device.finished)) if device is not None else (lambda: mon.trajectory_finished(plan)))
+                      (lambda: plan.args.duration is None and bool(device.finished)) if device is not None
+                      else (lambda: mon.trajectory_finished(plan)))
         run_s = max(1e-9, time.monotonic() - (state.t_run or time.monotonic()))
         state.cpu["bringup (all nodes)"] = (G.cpu_seconds() - cpu_run0) / run_s
         code = EXIT_OK
