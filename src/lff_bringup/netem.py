@@ -19,6 +19,8 @@ Stdlib only, no ROS. Per direction:
   almost every frame to the upper bound (the netem "jitter without reordering" skew), so prefer smooth.
 - ``loss`` (1): optional Bernoulli drop in the relay (the tests make loss with nftables instead, in the
   host namespaces; this is the fallback where nft is not installed).
+- timed release with a slack (default 0.1 ms): frames due within it leave in one wake-up, so a frame
+  may leave up to 0.1 ms early; the statistics report how early and how late frames really left.
 - bounded queues: at most ``max_queue`` frames / ``max_queue_bytes`` bytes in flight per direction;
   more is tail-dropped and counted (as a router does).
 
@@ -196,6 +198,7 @@ class DirectionStats:
             "delay_mean_s": mean, "delay_std_s": math.sqrt(var),
             "delay_min_s": self.delay_min if n else 0.0, "delay_max_s": self.delay_max,
             "late_max_s": self.late_max, "late_p99_s": p99, "late_over_1ms": self.late_over_1ms,
+            "early_max_s": max(0.0, -lat[0]) if lat else 0.0,
         }
 
 
@@ -209,7 +212,10 @@ class FrameRelay:
     """
 
     def __init__(self, fd_a: int, fd_b: int, ab: DirectionConfig, ba: DirectionConfig, seed: int = 0,
-                 clock=time.monotonic) -> None:
+                 clock=time.monotonic, slack_s: float = 1e-4) -> None:
+        if not 0.0 <= slack_s <= 1e-3:
+            raise ValueError(f"slack_s must be in [0, 1 ms], got {slack_s!r}")
+        self.slack_s = slack_s
         self.fds = {"ab": (fd_a, fd_b), "ba": (fd_b, fd_a)}
         self.cfg = {"ab": ab, "ba": ba}
         self.clock = clock
@@ -245,29 +251,39 @@ class FrameRelay:
         st.max_queued = max(st.max_queued, st.queued)
 
     def _release_due(self, now: float) -> None:
+        """Write every frame due by ``now + slack`` (one wake-up serves a burst: DDS publishes a tick's
+        samples within ~0.1 ms, so their release times cluster)."""
         heap = self._heap
-        while heap and heap[0][0] <= now:
-            rel, _, direction, frame, t_in = heapq.heappop(heap)
-            st = self.stats[direction]
+        limit = now + self.slack_s
+        fds = self.fds
+        stats = self.stats
+        write = os.write
+        pop = heapq.heappop
+        while heap and heap[0][0] <= limit:
+            rel, _, direction, frame, t_in = pop(heap)
+            st = stats[direction]
+            n = len(frame)
             st.queued -= 1
-            st.queued_bytes -= len(frame)
-            out_fd = self.fds[direction][1]
+            st.queued_bytes -= n
             try:
-                os.write(out_fd, frame)
+                write(fds[direction][1], frame)
             except OSError as e:  # tap down / queue full: the frame is lost, as on a wire
                 if e.errno not in (errno.EAGAIN, errno.EIO, errno.ENOBUFS, errno.EINVAL, errno.EBADFD):
                     raise
                 st.dropped_write += 1
                 continue
             st.frames_out += 1
-            st.bytes_out += len(frame)
+            st.bytes_out += n
             d = rel - t_in
             st.delay_sum += d
             st.delay_sq_sum += d * d
-            st.delay_min = min(st.delay_min, d)
-            st.delay_max = max(st.delay_max, d)
-            late = now - rel
-            st.late_max = max(st.late_max, late)
+            if d < st.delay_min:
+                st.delay_min = d
+            if d > st.delay_max:
+                st.delay_max = d
+            late = now - rel  # negative: released early, by at most slack_s
+            if late > st.late_max:
+                st.late_max = late
             if late > 1e-3:
                 st.late_over_1ms += 1
             if len(st.late_samples) < _LATE_SAMPLES_MAX:
@@ -299,7 +315,7 @@ class FrameRelay:
             self._release_due(now)
             timeout = 0.5
             if self._heap:
-                timeout = min(timeout, max(self._heap[0][0] - now, 0.0))
+                timeout = min(timeout, max(self._heap[0][0] - self.slack_s - now, 0.0))
             timeout = min(timeout, max(t_end - now, 0.0))
             try:
                 ready, _, _ = select.select(rfds, [], [], timeout)
@@ -347,6 +363,9 @@ def _parse(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--jitter-ba", type=float, help="B->A jitter if different [s]")
     p.add_argument("--loss-ba", type=float, help="B->A loss if different [1]")
     p.add_argument("--max-queue", type=int, default=20000, help="frames in flight per direction (tail drop)")
+    p.add_argument("--slack", type=float, default=1e-4,
+                   help="release frames due within this many seconds in one wake-up (0..0.001; a frame may "
+                        "leave up to this much early; fewer wake-ups at kHz frame rates)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--duration", type=float, default=0.0, help="stop after ... s (0: until SIGTERM)")
     p.add_argument("--rt-priority", type=int, default=0,
@@ -397,7 +416,7 @@ def main(argv: list[str] | None = None) -> int:
             _move(a.tap_a, a.netns_a)
         if a.netns_b:
             _move(a.tap_b, a.netns_b)
-        relay = FrameRelay(fds[0], fds[1], ab, ba, seed=a.seed)
+        relay = FrameRelay(fds[0], fds[1], ab, ba, seed=a.seed, slack_s=a.slack)
         if a.ready_file:
             tmp = a.ready_file + ".tmp"
             with open(tmp, "w") as f:
@@ -410,6 +429,7 @@ def main(argv: list[str] | None = None) -> int:
         rep["signal"] = stopped["sig"]
         ru = resource.getrusage(resource.RUSAGE_SELF)
         rep["cpu_s"] = ru.ru_utime + ru.ru_stime
+        rep["cpu_user_s"], rep["cpu_sys_s"] = ru.ru_utime, ru.ru_stime
         rep["cpu_fraction"] = rep["cpu_s"] / max(rep["runtime_s"], 1e-9)
         rep["realtime"] = rt
         text = json.dumps(rep, indent=1, default=str)

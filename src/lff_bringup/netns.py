@@ -266,9 +266,10 @@ class Topology:
                    loss: float = 0.0, jitter_mode: str = "smooth", jitter_period_s: float = 0.05,
                    seed: int = 0, if_a: str = "lfft0", if_b: str = "lfft1",
                    relay_ns: str | None = None, ready_timeout_s: float = 15.0,
-                   rt_priority: int = 10, wait: bool = True) -> Link:
+                   rt_priority: int = 10, nice: int = 0, wait: bool = True) -> Link:
         """A tap-to-tap link through the user-space relay (:mod:`lff_bringup.netem`) in ``relay_ns``
-        (created if None); delay/jitter/loss apply to each direction."""
+        (created if None); delay/jitter/loss apply to each direction. ``rt_priority``: the relay's
+        SCHED_FIFO priority (0: normal scheduling at ``nice``)."""
         n = self._next_subnet()
         if relay_ns is None:
             relay_ns = self.add_ns(f"r{n}")
@@ -282,7 +283,7 @@ class Topology:
         env = dict(os.environ)
         env["PYTHONPATH"] = os.pathsep.join(
             [str(Path(__file__).resolve().parent.parent)] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
-        proc = self.spawn(relay_ns, argv, name=f"relay{n}", env=env)
+        proc = self.spawn(relay_ns, argv, name=f"relay{n}", env=env, nice=nice)
         deadline = time.monotonic() + ready_timeout_s
         while not ready.exists():
             if proc.poll() is not None:
