@@ -103,7 +103,9 @@ class DelayLine(Generic[T]):
     def __init__(self, model: DelayModel | None = None, seed: int = 0) -> None:
         self._model = model or DelayModel()
         self._rng = np.random.default_rng(seed)
-        self._heap: list[Delivered[T]] = []
+        # (t_deliver, seq, packet): the heap orders by the tuple's first two items, compared in C (a
+        # dataclass's generated __lt__ is a Python call per comparison, ~6 per push/pop at 1 kHz x 7 topics)
+        self._heap: list[tuple[float, int, Delivered[T]]] = []
         self._seq = 0
         self._last_deliver = -math.inf
         self.sent = 0
@@ -136,19 +138,24 @@ class DelayLine(Generic[T]):
         if not model.reorder:
             t_deliver = max(t_deliver, self._last_deliver)
             self._last_deliver = t_deliver
-        heapq.heappush(self._heap, Delivered(t_deliver, self._seq, t_send, payload))
-        self._seq += 1
+        seq = self._seq
+        heapq.heappush(self._heap, (t_deliver, seq, Delivered(t_deliver, seq, t_send, payload)))
+        self._seq = seq + 1
         return True
 
     def next_delivery_time(self) -> float | None:
-        return self._heap[0].t_deliver if self._heap else None
+        return self._heap[0][0] if self._heap else None
 
     def pop_ready(self, t_now: float) -> list[Delivered[T]]:
         """All packets with delivery time <= ``t_now``, in delivery order."""
-        out: list[Delivered[T]] = []
         heap = self._heap
-        while heap and heap[0].t_deliver <= t_now + 1e-12:
-            out.append(heapq.heappop(heap))
+        limit = t_now + 1e-12
+        if not heap or heap[0][0] > limit:
+            return []
+        out: list[Delivered[T]] = []
+        pop = heapq.heappop
+        while heap and heap[0][0] <= limit:
+            out.append(pop(heap)[2])
         self.delivered += len(out)
         return out
 

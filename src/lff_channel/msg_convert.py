@@ -28,6 +28,11 @@ __all__ = [
     "WrenchStampedPacker",
     "TwistPacker",
     "PortEnergyPacker",
+    "MasterStatePacker",
+    "SlaveStatePacker",
+    "OperatorTargetPacker",
+    "MASTER_STATE_ARRAYS",
+    "SLAVE_STATE_ARRAYS",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -180,46 +185,103 @@ def parse_port_energy(data: bytes) -> tuple[float, str, int, tuple[float, ...], 
     return stamp, frame, seq, seqs[0], seqs[1], seqs[2]
 
 
-class _HeaderLayout:
-    """Encapsulation + Header with a fixed frame_id, as a struct format prefix and its payload length."""
-
-    def __init__(self, frame_id: str) -> None:
-        raw = frame_id.encode() + b"\x00"
-        self.fmt = f"<4siII{len(raw)}s"
-        self.args = (raw,)
-        self.offset = 12 + len(raw)  # payload offset after the header
-
-    def pad_to(self, offset: int, n: int) -> tuple[str, int]:
-        aligned = _align(offset, n)
-        return ("" if aligned == offset else f"{aligned - offset}x"), aligned
-
-
 _ENCAPS = b"\x00\x01\x00\x00"
+_ZEROS6 = (0.0,) * 6
+
+
+def _floats(values) -> list:
+    """Python floats of a short vector (``tolist`` for an ndarray: one C call instead of a loop)."""
+    return values.tolist() if isinstance(values, np.ndarray) else [float(x) for x in values]
+
+
+def _bools(values) -> list:
+    return values.tolist() if isinstance(values, np.ndarray) else [bool(x) for x in values]
+
+
+def _cdr_struct(kinds: tuple[str, ...], string_lengths: tuple[int, ...] = (), n: int = 0) -> struct.Struct:
+    """``struct`` layout of a flat XCDR1 little-endian message: the encapsulation, then ``kinds`` in
+    order: ``time`` (int32 sec, uint32 nanosec), ``string`` (uint32 length with the NUL, bytes, NUL;
+    ``string_lengths`` gives the byte lengths without the NUL, in order), ``u32``, ``u64``, ``f64``,
+    ``f64[]`` / ``bool[]`` (uint32 count, then ``n`` elements). Every field is aligned to its size
+    relative to the payload start (after the encapsulation), padding bytes are zero: the bytes rmw_fastrtps
+    puts on the wire for the same message (test/test_msg_convert.py checks this against rclpy)."""
+    fmt = ["<4s"]
+    off = 0
+    lengths = iter(string_lengths)
+
+    def put(code: str, size: int, align: int) -> None:
+        nonlocal off
+        pad = -off % align
+        fmt.append(f"{pad}x{code}" if pad else code)
+        off += pad + size
+
+    for kind in kinds:
+        if kind == "time":
+            put("iI", 8, 4)
+        elif kind == "string":
+            length = next(lengths) + 1
+            put(f"I{length}s", 4 + length, 4)
+        elif kind == "u32":
+            put("I", 4, 4)
+        elif kind == "u64":
+            put("Q", 8, 8)
+        elif kind == "f64":
+            put("d", 8, 8)
+        elif kind == "f64[]":
+            put("I", 4, 4)
+            if n:
+                put(f"{n}d", 8 * n, 8)
+        elif kind == "bool[]":
+            put("I", 4, 4)
+            if n:
+                put(f"{n}?", n, 1)
+        else:
+            raise ValueError(f"unknown CDR field kind {kind!r}")
+    return struct.Struct("".join(fmt))
+
+
+class _VariableStrings:
+    """The layouts of one message type for each combination of its string lengths (a string's length
+    moves the alignment of what follows), built once per combination."""
+
+    _MAX_CACHED = 256
+
+    def __init__(self, kinds: tuple[str, ...], n: int) -> None:
+        self._kinds = kinds
+        self._n = n
+        self._structs: dict[tuple[int, ...], struct.Struct] = {}
+
+    def get(self, lengths: tuple[int, ...]) -> struct.Struct:
+        s = self._structs.get(lengths)
+        if s is None:
+            if len(self._structs) >= self._MAX_CACHED:  # e.g. fault texts of many lengths: never unbounded
+                self._structs.clear()
+            s = self._structs[lengths] = _cdr_struct(self._kinds, lengths, self._n)
+        return s
 
 
 class WrenchStampedPacker:
     """Serialises WrenchStamped (fixed frame_id) from a stamp and an n-vector."""
 
     def __init__(self, frame_id: str) -> None:
-        h = _HeaderLayout(frame_id)
-        pad, _ = h.pad_to(h.offset, 8)
-        self._s = struct.Struct(h.fmt + pad + "6d")
-        self._frame = h.args[0]
+        self._frame = frame_id.encode()
+        self._s = _cdr_struct(("time", "string", "f64", "f64", "f64", "f64", "f64", "f64"), (len(self._frame),))
+        self._flen = len(self._frame) + 1
 
     def pack(self, sec: int, nanosec: int, values: FloatArray) -> bytes:
-        vals = [float(x) for x in values]
+        vals = _floats(values)
         if len(vals) < 6:
-            vals += [0.0] * (6 - len(vals))
-        return self._s.pack(_ENCAPS, sec, nanosec, len(self._frame), self._frame, *vals)
+            vals += _ZEROS6[len(vals):]
+        return self._s.pack(_ENCAPS, sec, nanosec, self._flen, self._frame, *vals)
 
 
 class TwistPacker:
     _s = struct.Struct("<4s6d")
 
     def pack(self, values: FloatArray) -> bytes:
-        vals = [float(x) for x in values]
+        vals = _floats(values)
         if len(vals) < 6:
-            vals += [0.0] * (6 - len(vals))
+            vals += _ZEROS6[len(vals):]
         return self._s.pack(_ENCAPS, *vals)
 
 
@@ -227,25 +289,91 @@ class PortEnergyPacker:
     """Serialises PortEnergy (fixed frame_id, n entries per array)."""
 
     def __init__(self, frame_id: str, n: int) -> None:
-        h = _HeaderLayout(frame_id)
-        fmt = h.fmt
-        pad, off = h.pad_to(h.offset, 8)
-        fmt += pad + "Q"
-        off += 8
-        for _ in range(3):
-            pad, off = h.pad_to(off, 4)
-            fmt += pad + "I"
-            off += 4
-            pad, off = h.pad_to(off, 8)
-            fmt += pad + f"{n}d"
-            off += 8 * n
-        self._s = struct.Struct(fmt)
-        self._frame = h.args[0]
+        self._frame = frame_id.encode()
+        self._flen = len(self._frame) + 1
+        self._s = _cdr_struct(("time", "string", "u64", "f64[]", "f64[]", "f64[]"), (len(self._frame),), n)
         self._n = n
 
     def pack(self, sec: int, nanosec: int, seq: int, e_in: FloatArray, e_out: FloatArray, position: FloatArray) -> bytes:
         n = self._n
         return self._s.pack(
-            _ENCAPS, sec, nanosec, len(self._frame), self._frame, seq,
-            n, *[float(x) for x in e_in], n, *[float(x) for x in e_out], n, *[float(x) for x in position],
+            _ENCAPS, sec, nanosec, self._flen, self._frame, seq,
+            n, *_floats(e_in), n, *_floats(e_out), n, *_floats(position),
         )
+
+
+MASTER_STATE_ARRAYS = (
+    "alpha", "alpha_dot", "gamma", "p_obs", "e_obs_gain", "e_obs_channel", "beta", "f_h", "f_e", "f_m",
+    "force_command", "position", "velocity",
+)
+
+
+class MasterStatePacker:
+    """Serialises ``lff_interfaces/MasterState`` (fixed frame_id, n entries per array) straight to CDR:
+    the 1 kHz diagnostics without building and serialising a message object with 14 arrays (about a
+    quarter of the controller's tick). ``arrays``: the 13 float64[] fields in the order of
+    :data:`MASTER_STATE_ARRAYS` (the message's order)."""
+
+    _KINDS = ("time", "string", "u64", "string", "string", "string") + ("f64[]",) * 13 + ("bool[]", "u64", "string")
+
+    def __init__(self, frame_id: str, n: int) -> None:
+        self._frame = frame_id.encode()
+        self._n = n
+        self._layouts = _VariableStrings(self._KINDS, n)
+
+    def pack(self, sec: int, nanosec: int, seq: int, state: str, gain_schedule: str, passivity_method: str,
+             arrays: tuple, pc_active, rejected_samples: int, fault_reason: str) -> bytes:
+        n = self._n
+        st, gs, pm, fr = state.encode(), gain_schedule.encode(), passivity_method.encode(), fault_reason.encode()
+        s = self._layouts.get((len(self._frame), len(st), len(gs), len(pm), len(fr)))
+        args = [_ENCAPS, sec, nanosec, len(self._frame) + 1, self._frame, seq,
+                len(st) + 1, st, len(gs) + 1, gs, len(pm) + 1, pm]
+        for a in arrays:
+            args.append(n)
+            args += _floats(a)
+        args.append(n)
+        args += _bools(pc_active)
+        args += (rejected_samples, len(fr) + 1, fr)
+        return s.pack(*args)
+
+
+SLAVE_STATE_ARRAYS = ("x_cmd", "x_ref", "position", "velocity", "f_c", "f_e", "e_obs_channel")
+
+
+class SlaveStatePacker:
+    """Serialises ``lff_interfaces/SlaveState`` (fixed frame_id and mode, n entries per array) straight to
+    CDR; ``arrays``: the 7 float64[] fields in the order of :data:`SLAVE_STATE_ARRAYS`."""
+
+    def __init__(self, frame_id: str, mode: str, n: int) -> None:
+        frame, md = frame_id.encode(), mode.encode()
+        kinds = ("time", "string", "u64", "string") + ("f64[]",) * 7 + ("bool[]",)
+        self._s = _cdr_struct(kinds, (len(frame), len(md)), n)
+        self._head = (len(frame) + 1, frame)
+        self._mode = (len(md) + 1, md)
+        self._n = n
+
+    def pack(self, sec: int, nanosec: int, seq: int, arrays: tuple, pc_active) -> bytes:
+        n = self._n
+        args = [_ENCAPS, sec, nanosec, *self._head, seq, *self._mode]
+        for a in arrays:
+            args.append(n)
+            args += _floats(a)
+        args.append(n)
+        args += _bools(pc_active)
+        return self._s.pack(*args)
+
+
+class OperatorTargetPacker:
+    """Serialises ``lff_interfaces/OperatorTarget`` (fixed frame_id) straight to CDR."""
+
+    _KINDS = ("time", "string", "f64", "f64", "string", "u32")
+
+    def __init__(self, frame_id: str) -> None:
+        self._frame = frame_id.encode()
+        self._layouts = _VariableStrings(self._KINDS, 0)
+
+    def pack(self, sec: int, nanosec: int, position: float, velocity: float, phase: str, segment: int) -> bytes:
+        ph = phase.encode()
+        s = self._layouts.get((len(self._frame), len(ph)))
+        return s.pack(_ENCAPS, sec, nanosec, len(self._frame) + 1, self._frame, float(position), float(velocity),
+                      len(ph) + 1, ph, segment)

@@ -48,14 +48,22 @@ class PortEnergyCounter:
         packet must not switch the passivity controller off for good.
         """
         e = np.asarray(e_in_remote, dtype=np.float64)
-        if e.shape == self.e_in_remote.shape and np.isfinite(e).all():
-            budget = max_power_W * max(now_s - self._t_accepted, 1e-3)
-            if (e - self.e_in_remote <= budget).all():
-                self.e_in_remote = np.maximum(self.e_in_remote, e)
-                self._t_accepted = now_s
-                return self.e_in_remote
+        if self.plausible(e, now_s, max_power_W):
+            self.e_in_remote = np.maximum(self.e_in_remote, e)
+            self._t_accepted = now_s
+            return self.e_in_remote
         self.rejected += 1
         return self.e_in_remote
+
+    def plausible(self, e_in_remote: FloatArray, now_s: float = 0.0, max_power_W: float = np.inf) -> bool:
+        """Whether :meth:`receive` would take this sample (finite, right shape, grown no faster than
+        ``max_power_W`` since the last accepted one): the nodes check on arrival, so the sample is
+        rejected and counted like any other malformed input instead of being dropped silently here."""
+        e = np.asarray(e_in_remote, dtype=np.float64)
+        if e.shape != self.e_in_remote.shape or not np.isfinite(e).all():
+            return False
+        budget = max_power_W * max(now_s - self._t_accepted, 1e-3)
+        return bool((e - self.e_in_remote <= budget).all())
 
     def observer(self) -> FloatArray:
         """W = E_in(remote, received) - E_out(local) [J]."""

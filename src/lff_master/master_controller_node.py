@@ -34,13 +34,13 @@ from rclpy.node import Node
 
 from lff_channel.msg_convert import (
     MalformedMessage,
+    MasterStatePacker,
     PortEnergyPacker,
     TwistPacker,
     WrenchStampedPacker,
     parse_port_energy,
     parse_twist,
     parse_wrench_stamped,
-    to_float_seq,
 )
 from lff_channel.node_support import EstopInterface, TickStats, Trace, run_node
 from lff_channel.qos import CONTROL_PUB_QOS, CONTROL_SUB_QOS, DIAGNOSTICS_QOS
@@ -149,8 +149,7 @@ class MasterControllerNode(Node):
         self._stats = TickStats()
         self._trace: Trace | None = None
 
-        # publishers: the 1 kHz control data is serialised here (raw CDR bytes, msg_convert), MasterState
-        # is a reused message object (publish() serialises at once)
+        # publishers: everything at 1 kHz is serialised here (raw CDR bytes, msg_convert), MasterState too
         self._pub_cmd = self.create_publisher(WrenchStamped, TOPICS["command"], CONTROL_PUB_QOS)
         self._pub_twist = self.create_publisher(Twist, TOPICS["to_slave_twist"], CONTROL_PUB_QOS)
         self._pub_wrench = self.create_publisher(WrenchStamped, TOPICS["to_slave_wrench"], CONTROL_PUB_QOS)
@@ -160,8 +159,7 @@ class MasterControllerNode(Node):
         self._pack_twist = TwistPacker()
         self._pack_wrench = WrenchStampedPacker(self._frame_id)
         self._pack_energy = PortEnergyPacker(self._frame_id, n)
-        self._msg_state = MasterState()
-        self._msg_state.header.frame_id = self._frame_id
+        self._pack_state = MasterStatePacker(self._frame_id, n)
 
         # subscriptions: raw CDR (parsed in msg_convert), one-argument callbacks (a (msg, info) callback
         # crashes the EventsExecutor)
@@ -285,6 +283,11 @@ class MasterControllerNode(Node):
             val.reject("negative", "negative cumulative energy", undo_accept=True)
             self._reject_log("slave_energy")
             return
+        p_max = self.params.master.max_channel_power_W
+        if not self.controller.channel.plausible(e_in, self.controller.ticks * self.dt, p_max):
+            val.reject("implausible", f"energy grew faster than {p_max:g} W", undo_accept=True)
+            self._reject_log("slave_energy")
+            return
         self._e_seq = seq
         self._e_s = np.array(e_in)
         self.supervisor.feed("slave_energy", time.monotonic())
@@ -358,30 +361,12 @@ class MasterControllerNode(Node):
         self._pub_energy.publish(
             self._pack_energy.pack(sec, nsec, self.controller.ticks, step.e_in, step.e_out, step.x_m))
 
-        s = self._msg_state
-        s.header.stamp.sec = sec
-        s.header.stamp.nanosec = nsec
-        s.seq = self.controller.ticks
-        s.state = out.state
-        s.gain_schedule = cfg.master.schedule.kind
-        s.passivity_method = cfg.master.passivity.method
-        s.alpha = to_float_seq(step.alpha)
-        s.alpha_dot = to_float_seq(step.alpha_dot)
-        s.gamma = to_float_seq(step.gamma)
-        s.p_obs = to_float_seq(step.p_obs)
-        s.e_obs_gain = to_float_seq(step.e_obs_gain)
-        s.e_obs_channel = to_float_seq(step.w_m)
-        s.beta = to_float_seq(step.beta)
-        s.f_h = to_float_seq(step.f_h)
-        s.f_e = to_float_seq(self._f_e)
-        s.f_m = to_float_seq(step.f_m)
-        s.force_command = to_float_seq(step.force_command)
-        s.position = to_float_seq(step.x_m)
-        s.velocity = to_float_seq(step.v_m)
-        s.pc_active = [bool(x) for x in step.pc_active]
-        s.rejected_samples = self.rejected_samples
-        s.fault_reason = out.reason
-        self._pub_state.publish(s)
+        # MasterState: every field, in the message's order (msg_convert.MASTER_STATE_ARRAYS for the arrays)
+        self._pub_state.publish(self._pack_state.pack(
+            sec, nsec, self.controller.ticks, out.state, cfg.master.schedule.kind, cfg.master.passivity.method,
+            (step.alpha, step.alpha_dot, step.gamma, step.p_obs, step.e_obs_gain, step.w_m, step.beta, step.f_h,
+             self._f_e, step.f_m, step.force_command, step.x_m, step.v_m),
+            step.pc_active, self.rejected_samples, out.reason))
 
     # ------------------------------------------------------------------ public API
     @property

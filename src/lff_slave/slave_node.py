@@ -34,12 +34,12 @@ from rclpy.node import Node
 from lff_channel.msg_convert import (
     MalformedMessage,
     PortEnergyPacker,
+    SlaveStatePacker,
     TwistPacker,
     WrenchStampedPacker,
     parse_port_energy,
     parse_twist,
     parse_wrench_stamped,
-    to_float_seq,
 )
 from lff_channel.node_support import EstopInterface, TickStats, Trace, run_node
 from lff_channel.qos import CONTROL_PUB_QOS, CONTROL_SUB_QOS, DIAGNOSTICS_QOS
@@ -157,9 +157,7 @@ class SlaveNode(Node):
         self._pack_twist = TwistPacker()
         self._pack_wrench = WrenchStampedPacker(frame)
         self._pack_energy = PortEnergyPacker(frame, n)
-        self._msg_state = SlaveState()
-        self._msg_state.header.frame_id = frame
-        self._msg_state.mode = self.mode
+        self._pack_state = SlaveStatePacker(frame, self.mode, n)
 
         # raw CDR subscriptions (msg_convert parses them). The master's F_h (/lff/slave/from_master/wrench)
         # is not subscribed: the P-Fc slave does not use it (it is there for recorders and 4-channel use).
@@ -242,8 +240,13 @@ class SlaveNode(Node):
             val.reject("negative", "negative cumulative energy", undo_accept=True)
             self._reject_log("master_energy")
             return
+        p_max = self._params.current.built.controller.max_channel_power_W
+        if not self.controller.energy.plausible(e_in, time.monotonic(), p_max):
+            val.reject("implausible", f"energy grew faster than {p_max:g} W", undo_accept=True)
+            self._reject_log("master_energy")
+            return
         if not self._val["master_position"].check(x):
-            val.accepted -= 1
+            val.undo_accept()
             self._reject_log("master_position")
             return
         self._e_seq = seq
@@ -338,19 +341,9 @@ class SlaveNode(Node):
         self._pub_coupling.publish(wrench.pack(sec, nsec, f_c))
         energy = self.controller.energy
         self._pub_energy.publish(self._pack_energy.pack(sec, nsec, self._ticks, energy.e_in, energy.e_out, x_s))
-        s = self._msg_state
-        s.header.stamp.sec = sec
-        s.header.stamp.nanosec = nsec
-        s.seq = self._ticks
-        s.x_cmd = to_float_seq(x_cmd)
-        s.x_ref = to_float_seq(ss.x_ref)
-        s.position = to_float_seq(x_s)
-        s.velocity = to_float_seq(v_s)
-        s.f_c = to_float_seq(f_c)
-        s.f_e = to_float_seq(f_e)
-        s.e_obs_channel = to_float_seq(ss.w_s)
-        s.pc_active = [bool(x) for x in ss.limited]
-        self._pub_state.publish(s)
+        # SlaveState: every field, in the message's order (msg_convert.SLAVE_STATE_ARRAYS for the arrays)
+        self._pub_state.publish(self._pack_state.pack(
+            sec, nsec, self._ticks, (x_cmd, ss.x_ref, x_s, v_s, f_c, f_e, ss.w_s), ss.limited))
 
     # ------------------------------------------------------------------ public API
     @property

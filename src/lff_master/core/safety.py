@@ -124,6 +124,7 @@ class InputValidator:
     reasons: Counter = field(default_factory=Counter)
     last_reason: str = ""
     last_stamp_s: float = -math.inf
+    _prev_stamp_s: float = field(default=-math.inf, repr=False)
 
     def configure(self, *, limit: float | None = None, max_age_s: float | None = None, frame_id: str | None = None) -> None:
         if limit is not None:
@@ -133,11 +134,19 @@ class InputValidator:
         if frame_id is not None:
             self.frame_id = frame_id
 
+    def undo_accept(self) -> None:
+        """Take back the acceptance of the sample :meth:`check` just passed (the caller rejected it): its
+        count and its stamp. A rejected sample must not become the reference of the backwards check, or
+        one bad packet stamped ahead would get the live stream rejected as 'backwards' until it caught up."""
+        if self.accepted > 0:
+            self.accepted -= 1
+        self.last_stamp_s = self._prev_stamp_s
+
     def reject(self, kind: str, reason: str, *, undo_accept: bool = False) -> bool:
         """Count a rejection found by the caller (a check this class does not know); ``undo_accept``
-        takes back the acceptance of a sample :meth:`check` had passed."""
-        if undo_accept and self.accepted > 0:
-            self.accepted -= 1
+        takes back the acceptance of a sample :meth:`check` had passed (see :meth:`undo_accept`)."""
+        if undo_accept:
+            self.undo_accept()
         return self._reject(kind, reason)
 
     def _reject(self, kind: str, reason: str) -> bool:
@@ -166,6 +175,7 @@ class InputValidator:
             return self._reject("limit", f"|value| {peak:.6g} beyond the limit {self.limit:.6g}")
         if frame_id is not None and self.frame_id and frame_id != self.frame_id:
             return self._reject("frame", f"frame_id {frame_id!r}, expected {self.frame_id!r}")
+        prev_stamp = self.last_stamp_s
         if stamp_s is not None:
             if not math.isfinite(stamp_s):
                 return self._reject("stamp", "non-finite stamp")
@@ -179,6 +189,7 @@ class InputValidator:
                 if -age > self.max_age_s:
                     return self._reject("future", f"stamp {-age * 1e3:.1f} ms in the future (clock skew?)")
             self.last_stamp_s = stamp_s
+        self._prev_stamp_s = prev_stamp
         self.accepted += 1
         return True
 
