@@ -30,7 +30,13 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from std_srvs.srv import Trigger
 
-from lff_channel.msg_convert import MalformedMessage, TwistPacker, WrenchStampedPacker, parse_wrench_stamped
+from lff_channel.msg_convert import (
+    MalformedMessage,
+    OperatorTargetPacker,
+    TwistPacker,
+    WrenchStampedPacker,
+    parse_wrench_stamped,
+)
 from lff_channel.node_support import TickStats, Trace, run_node
 from lff_channel.qos import CONTROL_PUB_QOS, CONTROL_SUB_QOS
 from lff_channel.ros_params import ParamSnapshot, Snapshot
@@ -126,8 +132,7 @@ class MasterDeviceSimNode(Node):
         self._pub_target = self.create_publisher(OperatorTarget, TOPICS["target"], CONTROL_PUB_QOS)
         self._pack_ft = WrenchStampedPacker(str(v["ft_frame_id"]))
         self._pack_twist = TwistPacker()
-        self._msg_target = OperatorTarget()
-        self._msg_target.header.frame_id = str(v["command_frame_id"])
+        self._pack_target = OperatorTargetPacker(str(v["command_frame_id"]))
         self.create_subscription(WrenchStamped, TOPICS["command"], self._on_command, CONTROL_SUB_QOS, raw=True)
         self.create_service(Trigger, "~/start", self._on_start)
         self._timer = self.create_timer(self.dt, self._tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -210,14 +215,7 @@ class MasterDeviceSimNode(Node):
         try:
             self._pub_ft.publish(self._pack_ft.pack(sec, nsec, f))
             self._pub_twist.publish(self._pack_twist.pack(vel))
-            tg = self._msg_target
-            tg.header.stamp.sec = sec
-            tg.header.stamp.nanosec = nsec
-            tg.position = float(self._x_d)
-            tg.velocity = float(self._dx_d)
-            tg.phase = label
-            tg.segment = segment
-            self._pub_target.publish(tg)
+            self._pub_target.publish(self._pack_target.pack(sec, nsec, self._x_d, self._dx_d, label, segment))
         except RCLError:
             if self.context.ok():
                 raise

@@ -1,0 +1,188 @@
+"""The raw CDR packers of ``lff_channel.msg_convert`` write exactly what rclpy serialises for the same
+message: byte-equal to ``serialize_message`` (with its padding bytes zeroed: rmw_fastrtps leaves padding
+uninitialised and its buffer longer than the message) for random contents, and deserialised back to an
+equal message. The padding is found by walking rclpy's own bytes with the message's field types (rosidl
+introspection), not with the packers' layout code."""
+
+from __future__ import annotations
+
+import importlib
+import struct
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.ros
+
+from lff_channel.msg_convert import (  # noqa: E402
+    MASTER_STATE_ARRAYS,
+    SLAVE_STATE_ARRAYS,
+    MasterStatePacker,
+    OperatorTargetPacker,
+    PortEnergyPacker,
+    SlaveStatePacker,
+    TwistPacker,
+    WrenchStampedPacker,
+)
+
+_PRIMITIVES = {"double": 8, "float": 4, "int64": 8, "uint64": 8, "int32": 4, "uint32": 4, "int16": 2,
+               "uint16": 2, "int8": 1, "uint8": 1, "octet": 1, "boolean": 1, "char": 1}
+
+
+def _nested(type_name: str) -> type:
+    pkg, name = type_name.split("/")
+    return getattr(importlib.import_module(f"{pkg}.msg"), name)
+
+
+def _walk(cls: type, data: bytes, off: int, mask: bytearray) -> int:
+    """Mark the data bytes of a message of ``cls`` starting at payload offset ``off``; returns the end."""
+
+    def take(start: int, size: int) -> None:
+        mask[4 + start : 4 + start + size] = b"\x01" * size
+
+    for _, t in cls.get_fields_and_field_types().items():
+        if t in _PRIMITIVES:
+            size = _PRIMITIVES[t]
+            off += -off % size
+            take(off, size)
+            off += size
+        elif t == "string":
+            off += -off % 4
+            (length,) = struct.unpack_from("<I", data, 4 + off)
+            take(off, 4 + length)
+            off += 4 + length
+        elif t.startswith("sequence<"):
+            inner = t[len("sequence<"):-1]
+            off += -off % 4
+            (count,) = struct.unpack_from("<I", data, 4 + off)
+            take(off, 4)
+            off += 4
+            size = _PRIMITIVES[inner]
+            if count:
+                off += -off % size
+                take(off, size * count)
+                off += size * count
+        else:
+            off = _walk(_nested(t), data, off, mask)
+    return off
+
+
+def canonical(msg: object) -> bytes:
+    """rclpy's serialisation of ``msg`` with its padding zeroed and its trailing slack cut."""
+    from rclpy.serialization import serialize_message
+
+    data = serialize_message(msg)
+    assert data[:4] == b"\x00\x01\x00\x00"  # XCDR1 little endian, what the packers write
+    mask = bytearray(len(data))
+    mask[:4] = b"\x01" * 4
+    end = 4 + _walk(type(msg), data, 0, mask)
+    return bytes(b if m else 0 for b, m in zip(data[:end], mask[:end]))
+
+
+def check(packed: bytes, msg: object) -> None:
+    from rclpy.serialization import deserialize_message
+
+    assert packed == canonical(msg)
+    assert deserialize_message(packed, type(msg)) == msg
+
+
+def _stamp(msg: object, rng: np.random.Generator) -> tuple[int, int]:
+    sec, nsec = int(rng.integers(-2**31, 2**31)), int(rng.integers(0, 10**9))
+    msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nsec
+    return sec, nsec
+
+
+FRAMES = ["", "a", "ab", "abc", "abcd", "lff_master", "lff_slave", "lff_handle_ft", "x" * 17, "grüße"]
+TEXTS = ["", "a", "active", "fault", "ft, twist silent for 52 ms (timeout 20 ms): command faded out", "µ", "logistic"]
+
+
+def _values(rng: np.random.Generator, n: int) -> np.ndarray:
+    v = rng.normal(0.0, 10.0, n) * 10.0 ** rng.integers(-300, 300, n)
+    v[rng.random(n) < 0.1] = -0.0
+    v[rng.random(n) < 0.05] = np.inf
+    return v
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_wrench_twist_energy_packers_match_rclpy(seed: int) -> None:
+    from geometry_msgs.msg import Twist, WrenchStamped
+
+    from lff_interfaces.msg import PortEnergy
+
+    rng = np.random.default_rng(seed)
+    for n in range(1, 7):
+        frame = FRAMES[int(rng.integers(len(FRAMES)))]
+        v = _values(rng, n)
+        w = WrenchStamped()
+        w.header.frame_id = frame
+        sec, nsec = _stamp(w, rng)
+        full = list(v) + [0.0] * (6 - n)
+        (w.wrench.force.x, w.wrench.force.y, w.wrench.force.z,
+         w.wrench.torque.x, w.wrench.torque.y, w.wrench.torque.z) = full
+        check(WrenchStampedPacker(frame).pack(sec, nsec, v), w)
+        check(WrenchStampedPacker(frame).pack(sec, nsec, list(v)), w)  # a plain sequence works too
+        t = Twist()
+        t.linear.x, t.linear.y, t.linear.z, t.angular.x, t.angular.y, t.angular.z = full
+        check(TwistPacker().pack(v), t)
+        e = PortEnergy()
+        e.header.frame_id = frame
+        sec, nsec = _stamp(e, rng)
+        e.seq = int(rng.integers(0, 2**63))
+        a, b, c = _values(rng, n), _values(rng, n), _values(rng, n)
+        e.energy_in, e.energy_out, e.position = a.tolist(), b.tolist(), c.tolist()
+        check(PortEnergyPacker(frame, n).pack(sec, nsec, e.seq, a, b, c), e)
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_state_packers_match_rclpy(seed: int) -> None:
+    from lff_interfaces.msg import MasterState, OperatorTarget, SlaveState
+
+    rng = np.random.default_rng(100 + seed)
+    for n in range(1, 7):
+        frame = FRAMES[int(rng.integers(len(FRAMES)))]
+        texts = [TEXTS[int(rng.integers(len(TEXTS)))] for _ in range(4)]
+        arrays = [_values(rng, n) for _ in MASTER_STATE_ARRAYS]
+        pc = rng.random(n) < 0.5
+        m = MasterState()
+        m.header.frame_id = frame
+        sec, nsec = _stamp(m, rng)
+        m.seq = int(rng.integers(0, 2**64, dtype=np.uint64))
+        m.state, m.gain_schedule, m.passivity_method, m.fault_reason = texts
+        for name, a in zip(MASTER_STATE_ARRAYS, arrays):
+            setattr(m, name, a.tolist())
+        m.pc_active = pc.tolist()
+        m.rejected_samples = int(rng.integers(0, 2**40))
+        packer = MasterStatePacker(frame, n)
+        check(packer.pack(sec, nsec, m.seq, texts[0], texts[1], texts[2], tuple(arrays), pc, m.rejected_samples,
+                          texts[3]), m)
+        # again with the layout cached, and with plain sequences
+        check(packer.pack(sec, nsec, m.seq, texts[0], texts[1], texts[2], tuple(a.tolist() for a in arrays),
+                          pc.tolist(), m.rejected_samples, texts[3]), m)
+
+        s = SlaveState()
+        s.header.frame_id = frame
+        sec, nsec = _stamp(s, rng)
+        s.seq = int(rng.integers(0, 2**63))
+        s.mode = texts[0]
+        arrays = [_values(rng, n) for _ in SLAVE_STATE_ARRAYS]
+        for name, a in zip(SLAVE_STATE_ARRAYS, arrays):
+            setattr(s, name, a.tolist())
+        s.pc_active = pc.tolist()
+        check(SlaveStatePacker(frame, texts[0], n).pack(sec, nsec, s.seq, tuple(arrays), pc), s)
+
+        t = OperatorTarget()
+        t.header.frame_id = frame
+        sec, nsec = _stamp(t, rng)
+        t.position, t.velocity = float(_values(rng, 1)[0]), float(_values(rng, 1)[0])
+        t.phase = texts[1]
+        t.segment = int(rng.integers(0, 2**32))
+        check(OperatorTargetPacker(frame).pack(sec, nsec, t.position, t.velocity, t.phase, t.segment), t)
+
+
+def test_master_state_field_order_is_the_message_order() -> None:
+    from lff_interfaces.msg import MasterState, SlaveState
+
+    fields = list(MasterState.get_fields_and_field_types())
+    assert [f for f in fields if MasterState.get_fields_and_field_types()[f] == "sequence<double>"] == list(MASTER_STATE_ARRAYS)
+    fields = SlaveState.get_fields_and_field_types()
+    assert [f for f in fields if fields[f] == "sequence<double>"] == list(SLAVE_STATE_ARRAYS)
