@@ -37,8 +37,34 @@ sys.path.insert(0, str(REPO / "src"))
 from lff_bringup import netns as N  # noqa: E402
 from lff_bringup.netem import DelayProcess, DirectionConfig  # noqa: E402
 
-_MISSING = N.missing_requirements(need_nft=True)
+_MISSING = N.missing_requirements(need_nft=False)
 needs_netns = pytest.mark.skipif(bool(_MISSING), reason=f"network namespaces need: {', '.join(_MISSING)}")
+_NFT_STATE: dict[str, Any] = {}
+
+
+def _ensure_nft() -> str | None:
+    """``nft`` for loss and packet counters (Debian package ``nftables``; the set-up should install it).
+    Missing, as root with apt: install it once (bounded), saying so. Returns why it is unavailable."""
+    if "why" in _NFT_STATE:
+        return _NFT_STATE["why"]
+    why = None
+    if shutil.which("nft") is None:
+        if os.geteuid() != 0 or shutil.which("apt-get") is None:
+            why = "nft not found and cannot be installed here (needs root and apt-get): apt-get install nftables"
+        else:
+            print("[multihost] nft not found: apt-get install -y --no-install-recommends nftables", flush=True)
+            env = dict(os.environ, DEBIAN_FRONTEND="noninteractive")
+            cmd = ["apt-get", "install", "-y", "-q", "--no-install-recommends", "nftables"]
+            for pre in ([], [["apt-get", "update", "-q"]]):
+                for c in pre:
+                    subprocess.run(c, env=env, capture_output=True, timeout=300)
+                cp = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
+                if cp.returncode == 0 and shutil.which("nft"):
+                    break
+            if shutil.which("nft") is None:
+                why = f"nft not found and apt-get install nftables failed: {cp.stderr.strip()[-300:]}"
+    _NFT_STATE["why"] = why
+    return why
 
 
 def _domain_id() -> int:
@@ -61,6 +87,9 @@ def _child_env(extra: dict[str, str] | None = None) -> dict[str, str]:
 
 @pytest.fixture
 def topo(tmp_path):
+    why = _ensure_nft()
+    if why:
+        pytest.skip(why)
     N.sweep_stale()
     with N.Topology(workdir=tmp_path / "netns") as t:
         yield t
