@@ -23,10 +23,10 @@ DT = 1e-3
 A = np.array
 
 
-def _master(counter, f_c, v, *, c2=1.0, tdpa=True, beta_max=1e15, v_floor=1e-3, dt=DT):
+def _master(counter, f_c, v, *, c2=1.0, tdpa=True, beta_max=1e15, dt=DT):
     return master_channel_step(
         counter, f_c_received=A([f_c], float), v_m=A([v], float), c2=c2, tdpa=tdpa,
-        beta_max_Ns_m=beta_max, v_floor_m_s=v_floor, dt=dt,
+        beta_max_Ns_m=beta_max, dt=dt,
     )
 
 
@@ -101,21 +101,23 @@ def test_master_without_tdpa_is_plain_force_feedback() -> None:
     assert c.observer()[0] == pytest.approx(-48.0 * 0.5 * DT)  # observed (and left) active
 
 
-def test_master_beta_cap_and_floor() -> None:
+def test_master_beta_cap_and_no_floor() -> None:
     c = PortEnergyCounter(1)
     # W = 0, F_c = -20, V = 0.5: needs beta 40; cap 10 -> F~_m = -15, W = -7.5e-3 J
     f_m, beta = _master(c, -20.0, 0.5, beta_max=10.0)
     assert beta[0] == 10.0 and f_m[0] == pytest.approx(-15.0)
     assert c.observer()[0] == pytest.approx(-7.5e-3)
     c = PortEnergyCounter(1)
-    # V = 1e-4 < floor 1e-3: out 2e-6 J, beta = 2e-6 / (1e-6 * 1e-3) = 2000; F~_m = -20 + 0.2 = -19.8
+    # no velocity floor: V = 1e-4, out 2e-6 J with W = 0 -> beta = 2e-6 / (1e-8 * 1e-3) = 2e5, F~_m = -20 + 20 = 0:
+    # the PC force beta V equals |F~_m| at most, and W_M stays exactly 0 however slow the motion
     f_m, beta = _master(c, -20.0, 1e-4)
-    assert beta[0] == pytest.approx(2000.0) and f_m[0] == pytest.approx(-19.8)
+    assert beta[0] == pytest.approx(2e5) and f_m[0] == pytest.approx(0.0, abs=1e-9)
+    assert c.observer()[0] == pytest.approx(0.0, abs=1e-15)
 
 
 def test_master_pc_does_not_damp_while_the_port_absorbs_energy() -> None:
     c = PortEnergyCounter(1)
-    _master(c, -100.0, 1e-4, beta_max=1e3)  # slow output tick: W_M ends at -9.99e-6 J
+    _master(c, -100.0, 1e-4, beta_max=1e3)  # slow output tick, beta capped: W_M ends at -9.99e-6 J
     assert c.observer()[0] < 0.0
     _, beta = _master(c, 10.0, 0.1, beta_max=1e3)  # F~_m V_m = +1 W: the port is absorbing
     assert beta[0] == 0.0
@@ -243,7 +245,7 @@ def test_a_bogus_energy_sample_is_rejected_and_keeps_the_pc_on() -> None:
     assert counter.e_in_remote[0] == 0.5 and counter.rejected == 1
     # the PC still limits the master's output to what W_M holds (0.5 J)
     f_m, beta = master_channel_step(counter, f_c_received=np.array([-100.0]), v_m=np.array([1.0]), c2=1.0,
-                                    tdpa=True, beta_max_Ns_m=1e6, v_floor_m_s=1e-4, dt=0.01)
+                                    tdpa=True, beta_max_Ns_m=1e6, dt=0.01)
     # out energy without PC: 100 N * 1 m/s * 0.01 s = 1 J > 0.5 J -> beta = 0.5 J / (1 * 0.01) = 50 N s/m
     assert beta[0] == pytest.approx(50.0)
     assert counter.observer()[0] == pytest.approx(0.0, abs=1e-12)

@@ -589,7 +589,7 @@ def test_position_integrates_velocity() -> None:
 
 @pytest.mark.parametrize(
     "kwargs",
-    [{"c2": -1.0}, {"v_floor_m_s": 0.0}, {"alpha_rate_max_per_s": 0.0}, {"force_limit_N": float("nan")},
+    [{"c2": -1.0}, {"alpha_rate_max_per_s": 0.0}, {"force_limit_N": float("nan")},
      {"force_rate_limit_N_s": -1.0}, {"beta_max_Ns_m": float("inf")}],
 )
 def test_invalid_master_parameters(kwargs: dict) -> None:

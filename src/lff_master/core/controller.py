@@ -45,8 +45,9 @@ def _vector(x: object, n: int) -> FloatArray | None:
         a = np.asarray(x, dtype=np.float64)
     except (TypeError, ValueError):
         return None
-    # NaN fails the comparison, so this one test rejects NaN, Inf and absurd values
-    if a.shape != (n,) or not (np.abs(a) <= _ABSURD).all():
+    # NaN fails the comparison, so this one test rejects NaN, Inf and absurd values (on Python floats:
+    # for 1..6 entries cheaper than a numpy reduction)
+    if a.shape != (n,) or not all(abs(v) <= _ABSURD for v in a.tolist()):
         return None
     return a
 
@@ -82,8 +83,7 @@ class MasterParams:
     ft: FTConditioningParams = field(default_factory=FTConditioningParams)
     c2: float = 1.0
     channel_tdpa: bool = True
-    beta_max_Ns_m: float = 1000.0
-    v_floor_m_s: float = 1e-4
+    beta_max_Ns_m: float = 1e5
     alpha_rate_max_per_s: float = 500.0
     force_limit_N: float = 60.0
     force_rate_limit_N_s: float = 20000.0
@@ -93,7 +93,6 @@ class MasterParams:
         checks = (
             ("c2", self.c2, 0.0, False),
             ("beta_max_Ns_m", self.beta_max_Ns_m, 0.0, False),
-            ("v_floor_m_s", self.v_floor_m_s, 0.0, True),
             ("alpha_rate_max_per_s", self.alpha_rate_max_per_s, 0.0, True),
             ("force_limit_N", self.force_limit_N, 0.0, True),
             ("force_rate_limit_N_s", self.force_rate_limit_N_s, 0.0, True),
@@ -186,6 +185,9 @@ class MasterController:
         self.f_e_held = np.zeros(self.n_dof)
 
     def step(self, params: MasterParams, inputs: MasterInputs) -> MasterStep:
+        # Factors of exactly 1 (fades, alpha_scale: the normal case) and a zero extra damping are skipped:
+        # x * 1.0 and x + 0.0 (x never -0.0 here) are x bit for bit, and each numpy call on these tiny
+        # arrays costs ~0.5 us.
         dt = self.dt
         method = (params.schedule.kind, params.passivity.method)
         if self._method is not None and method[1] != self._method[1]:
@@ -205,15 +207,18 @@ class MasterController:
         f_e_rx = _vector(inputs.f_e_received, self.n_dof)
         if f_e_rx is not None:
             self.f_e_held = f_e_rx.copy()  # no alias of the caller's buffer
-        f_e = self.f_e_held * slave_fade
+        f_e = self.f_e_held * slave_fade if slave_fade != 1.0 else self.f_e_held
         alpha_target, dalpha_dfe = evaluate_alpha(params.schedule, f_e)
-        alpha_target = alpha_target * _factor(inputs.alpha_scale)
+        alpha_scale = _factor(inputs.alpha_scale)
+        if alpha_scale != 1.0:
+            alpha_target = alpha_target * alpha_scale
         if self.ticks == 0:
             alpha = alpha_target
+            alpha_dot = np.zeros(self.n_dof)
         else:
             step_max = params.alpha_rate_max_per_s * dt
             alpha = self.alpha + np.minimum(np.maximum(alpha_target - self.alpha, -step_max), step_max)
-        alpha_dot = (alpha - self.alpha) / dt if self.ticks > 0 else np.zeros(self.n_dof)
+            alpha_dot = (alpha - self.alpha) / dt
         self.alpha = alpha
 
         # a physical bound on how fast the slave's input energy can grow rejects bogus energy packets
@@ -221,7 +226,7 @@ class MasterController:
         f_c_rx = _vector(inputs.f_c_received, self.n_dof)
         if f_c_rx is not None:
             self.f_c_held = f_c_rx.copy()
-        f_c = self.f_c_held * slave_fade
+        f_c = self.f_c_held * slave_fade if slave_fade != 1.0 else self.f_c_held
         f_m, beta = master_channel_step(
             self.channel,
             f_c_received=f_c,
@@ -229,14 +234,16 @@ class MasterController:
             c2=params.c2,
             tdpa=params.channel_tdpa,
             beta_max_Ns_m=params.beta_max_Ns_m,
-            v_floor_m_s=params.v_floor_m_s,
             dt=dt,
         )
         gp = gain_port_step(
             params.passivity, self.gain_port, f_h=f_h, v_m=v_m, f_m=f_m, alpha=alpha, alpha_dot=alpha_dot, dt=dt
         )
-        u = alpha * f_h - f_m - (gp.gamma + _factor(inputs.extra_damping_Ns_m, _MAX_EXTRA_DAMPING_NS_M)) * v_m
-        u = u * _factor(inputs.fade)
+        damping = _factor(inputs.extra_damping_Ns_m, _MAX_EXTRA_DAMPING_NS_M)
+        u = alpha * f_h - f_m - (gp.gamma + damping if damping != 0.0 else gp.gamma) * v_m
+        fade = _factor(inputs.fade)
+        if fade != 1.0:
+            u = u * fade
         du_max = params.force_rate_limit_N_s * dt
         u = np.minimum(np.maximum(u, self.u_prev - du_max), self.u_prev + du_max)
         u = np.minimum(np.maximum(u, -params.force_limit_N), params.force_limit_N)
