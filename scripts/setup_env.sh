@@ -224,7 +224,21 @@ else
   log "lff (editable) up to date"
 fi
 
-# --- 6. smoke check -------------------------------------------------------------------------------------
+# --- 6. system tools of the multi-host tests (network namespaces, nftables loss): Debian packages ---------
+# Only as root with apt (CI and this kind of machine); elsewhere the multi-host tests skip with a reason.
+if [[ $EUID -eq 0 ]] && command -v apt-get >/dev/null 2>&1; then
+  missing=()
+  command -v ip >/dev/null 2>&1 || missing+=(iproute2)
+  command -v nft >/dev/null 2>&1 || missing+=(nftables)
+  if ((${#missing[@]})); then
+    log "installing Debian packages for the multi-host tests: ${missing[*]}"
+    (apt-get install -y --no-install-recommends "${missing[@]}" >/dev/null 2>&1 \
+      || { apt-get update >/dev/null 2>&1 && apt-get install -y --no-install-recommends "${missing[@]}" >/dev/null 2>&1; }) \
+      || log "could not install ${missing[*]}: the multi-host tests will skip"
+  fi
+fi
+
+# --- 7. smoke check -------------------------------------------------------------------------------------
 "$ROOT/scripts/venv_exec.sh" python -c '
 import rclpy
 from rclpy.serialization import serialize_message
