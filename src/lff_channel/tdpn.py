@@ -10,6 +10,7 @@ the bookkeeping stays conservative under any delay, jitter or loss.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -60,10 +61,11 @@ class PortEnergyCounter:
         ``max_power_W`` since the last accepted one): the nodes check on arrival, so the sample is
         rejected and counted like any other malformed input instead of being dropped silently here."""
         e = np.asarray(e_in_remote, dtype=np.float64)
-        if e.shape != self.e_in_remote.shape or not np.isfinite(e).all():
+        if e.shape != self.e_in_remote.shape:
             return False
         budget = max_power_W * max(now_s - self._t_accepted, 1e-3)
-        return bool((e - self.e_in_remote <= budget).all())
+        # per entry on Python floats (1..6 of them: cheaper than numpy reductions), the same IEEE arithmetic
+        return all(math.isfinite(x) and x - r <= budget for x, r in zip(e.tolist(), self.e_in_remote.tolist()))
 
     def observer(self) -> FloatArray:
         """W = E_in(remote, received) - E_out(local) [J]."""

@@ -99,21 +99,24 @@ class SlaveController:
     ) -> SlaveStep:
         """One tick; ``fade`` (0..1, safety supervisor) scales the force before the PC and the energy
         booking, so the port books the force that actually acts."""
-        f_c = params.kp_N_m * (x_cmd - x_s) + params.kd_Ns_m * (v_cmd - v_s)
+        damping = params.kd_Ns_m * (v_cmd - v_s)
+        f_c = params.kp_N_m * (x_cmd - x_s) + damping
         f_c = np.minimum(np.maximum(f_c, -params.force_limit_N), params.force_limit_N)
         if fade < 1.0:
             f_c = f_c * max(fade, 0.0)
-        limited = np.zeros(self.n_dof, dtype=bool)
         if params.tdpa:
             budget = np.maximum(self.energy.observer() + params.e0_J, 0.0)
             out_J = f_c * v_s * dt
             limited = out_J > budget
-            safe_v = np.where(limited, v_s, 1.0)  # limited implies v_s != 0
-            f_c = np.where(limited, budget / (safe_v * dt), f_c)
+            if True in limited.tolist():  # (the where's are the same f_c when nothing is limited)
+                safe_v = np.where(limited, v_s, 1.0)  # limited implies v_s != 0
+                f_c = np.where(limited, budget / (safe_v * dt), f_c)
+        else:
+            limited = np.zeros(self.n_dof, dtype=bool)
         # power into the channel at the slave port: -F_c V_s
         self.energy.account(-f_c * v_s, dt)
         kp = params.kp_N_m if params.kp_N_m > 0.0 else 1.0
-        x_ref = x_s + (f_c - params.kd_Ns_m * (v_cmd - v_s)) / kp
+        x_ref = x_s + (f_c - damping) / kp
         return SlaveStep(f_c=f_c, w_s=self.energy.observer() + params.e0_J, limited=limited, x_ref=x_ref)
 
 
@@ -143,7 +146,7 @@ class VirtualWallParams:
 
 def wall_force(params: VirtualWallParams, x_s: FloatArray, v_s: FloatArray) -> FloatArray:
     """Force the slave applies to the wall, F_e >= 0 on axis 0 (+ when pushing into the wall)."""
-    f_e = np.zeros_like(x_s)
+    f_e = np.zeros(x_s.shape, x_s.dtype)
     if params.enabled:
         pen = x_s[..., 0] - params.position_m
         f = params.stiffness_N_m * pen + params.damping_Ns_m * v_s[..., 0]

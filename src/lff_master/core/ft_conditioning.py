@@ -71,7 +71,10 @@ class FTConditioner:
 
     @staticmethod
     def is_valid(raw: FloatArray, params: FTConditioningParams) -> bool:
-        return bool(np.isfinite(raw).all() and (np.abs(raw) <= params.max_abs_N).all())
+        """Every entry finite and within +-max_abs_N (itself finite, > 0): NaN and Inf fail the one
+        comparison. On Python floats: for 1..6 entries cheaper than numpy reductions."""
+        limit = params.max_abs_N
+        return all(abs(x) <= limit for x in np.asarray(raw, dtype=np.float64).ravel().tolist())
 
     def update(self, raw: FloatArray, params: FTConditioningParams, dt: float) -> tuple[FloatArray, bool]:
         """Condition one sample; returns (F_h, accepted). Rejected samples leave the state unchanged."""

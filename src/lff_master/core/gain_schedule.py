@@ -93,10 +93,9 @@ def evaluate_alpha(params: GainScheduleParams, f_e: FloatArray) -> tuple[FloatAr
     f_e = np.asarray(f_e, dtype=np.float64)
     kind = params.kind
     if kind == "none" or params.alpha_max == 0.0:
-        zero = np.zeros_like(f_e)
-        return zero, zero.copy()
+        return np.zeros(f_e.shape), np.zeros(f_e.shape)
     if kind == "constant":
-        return np.full_like(f_e, params.alpha_max), np.zeros_like(f_e)
+        return np.full(f_e.shape, params.alpha_max), np.zeros(f_e.shape)
     mag, dmag = _magnitude(f_e, params.on_norm)
     if kind == "linear":
         ratio = mag / params.f_e_max_N

@@ -141,11 +141,10 @@ def gain_port_step(
     controller's force on the device F~_m [N]; alpha, alpha_dot: current gain and its rate.
     """
     v2 = v_m * v_m
-    v2_guarded = np.maximum(v2, params.v_floor_m_s**2)
     p_obs = (f_h - f_m) * v_m  # eq. 10
     method = params.method
     if method == "none":
-        gamma_req = np.zeros_like(v_m)
+        gamma_req = np.zeros(np.shape(v_m))
     elif method == "full":
         gamma_req = full_dissipation_gamma(alpha, f_h, v_m, params.v_floor_m_s)
     elif method == "model_based":
@@ -153,7 +152,7 @@ def gain_port_step(
     else:
         # eq. 11 with the open debt: dissipate -P_obs dt plus what earlier ticks could not
         need_J = np.maximum(0.0, state.debt_J - p_obs * dt)
-        gamma_req = need_J / (v2_guarded * dt)
+        gamma_req = need_J / (np.maximum(v2, params.v_floor_m_s**2) * dt)
     if params.gamma_release_s > 0.0:
         decay = np.exp(-dt / params.gamma_release_s)
         gamma_req = np.maximum(gamma_req, state.gamma * decay)

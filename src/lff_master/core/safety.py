@@ -272,6 +272,7 @@ class SafetySupervisor:
     _fade: Ramp = field(init=False)
     _slave_fade: Ramp = field(init=False)
     _last_update_s: float | None = None
+    _last_out: SafetyOutput | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self) -> None:
         self._watchdogs = {name: Watchdog(name) for name in (*self.local, *self.remote)}
@@ -308,7 +309,10 @@ class SafetySupervisor:
         return "waiting for " + " and ".join(names)
 
     def _silent(self, names: Sequence[str], now_s: float, timeout_s: float) -> list[str]:
-        return [n for n in names if self._watchdogs[n].expired(now_s, timeout_s)]
+        # Watchdog.expired inlined (once per input per 1 ms tick): never fed, or silent beyond the
+        # timeout (timeout > 0, so a clock step backwards, max(0, now - last), never counts as silent)
+        wd = self._watchdogs
+        return [n for n in names if (last := wd[n].last_s) is None or now_s - last > timeout_s]
 
     def update(self, now_s: float, params: SafetyParams | None = None) -> SafetyOutput:
         if params is not None:
@@ -317,9 +321,10 @@ class SafetySupervisor:
         dt = 0.0 if self._last_update_s is None else max(0.0, now_s - self._last_update_s)
         self._last_update_s = now_s
 
-        never_local = [n for n in self.local if not self._watchdogs[n].seen]
+        wd = self._watchdogs
+        never_local = [n for n in self.local if wd[n].last_s is None]
         silent_local = self._silent(self.local, now_s, p.input_timeout_s)
-        never_remote = [n for n in self.remote if not self._watchdogs[n].seen]
+        never_remote = [n for n in self.remote if wd[n].last_s is None]
         silent_remote = self._silent(self.remote, now_s, p.remote_timeout_s)
         remote_ok = not silent_remote
 
@@ -361,15 +366,22 @@ class SafetySupervisor:
             transition = Transition(self.state, state, reason or "all inputs fresh")
             self.transitions += 1
         self.state, self.reason = state, reason
-        return SafetyOutput(
+        extra_damping = p.fallback_damping_Ns_m * (1.0 - slave_fade)
+        last = self._last_out
+        if (transition is None and last is not None and last.transition is None and last.fade == fade
+                and last.slave_fade == slave_fade and last.extra_damping_Ns_m == extra_damping
+                and last.state == state and last.reason == reason):
+            return last  # the steady state: the same (frozen) output as the previous tick
+        self._last_out = out = SafetyOutput(
             state=state,
             reason=reason,
             fade=fade,
             slave_fade=slave_fade,
             alpha_scale=slave_fade,
-            extra_damping_Ns_m=p.fallback_damping_Ns_m * (1.0 - slave_fade),
+            extra_damping_Ns_m=extra_damping,
             transition=transition,
         )
+        return out
 
 
 def _kind(reason: str) -> str:
