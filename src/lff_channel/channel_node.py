@@ -36,6 +36,7 @@ from rclpy.subscription import Subscription
 from rclpy.timer import Timer
 
 from lff_channel.delay_line import ChannelConfigError, DelayLine, DelayModel, Delivered
+from lff_channel.node_support import raw_publish
 from lff_channel.params import CHANNEL_PARAMS, DIRECTIONS
 from lff_channel.params import DEFAULT_TOPICS as _SPEC_TOPICS
 from lff_channel.qos import CONTROL_PUB_QOS, DIAGNOSTICS_QOS, RELAY_SUB_QOS
@@ -93,6 +94,7 @@ class _Route:
     type_name: str = ""
     sub: Subscription | None = None
     pub: Publisher | None = None
+    send: Any = None           # raw_publish(pub): publishes the relayed bytes
     import_failed: bool = False
     received: int = 0
     forwarded: int = 0
@@ -246,6 +248,7 @@ class ChannelNode(Node):
                 route.import_failed = True
             return False
         route.pub = self.create_publisher(msg_type, route.output_topic, CONTROL_PUB_QOS)
+        route.send = raw_publish(route.pub)
         # functools.partial keeps a one-argument callback: a (msg, msg_info) callback crashes the
         # EventsExecutor (PLATFORM.md).
         route.sub = self.create_subscription(
@@ -300,15 +303,16 @@ class ChannelNode(Node):
                     ready.extend(line.pop_ready(due))
         if not ready:
             return
-        applied: list[tuple[int, float]] = []
+        applied: list[tuple[_Route, float]] = []
+        routes, now = self._routes, self._now
         for packet in ready:
             index, data = packet.payload
-            self._routes[index].pub.publish(data)  # type: ignore[union-attr]  # route is connected
+            route = routes[index]
+            route.send(data)  # route is connected (it has received)
             # Measured, not configured: publish time minus receive time.
-            applied.append((index, self._now() - packet.t_send))
+            applied.append((route, now() - packet.t_send))
         with self._lock:
-            for index, delay in applied:
-                route = self._routes[index]
+            for route, delay in applied:
                 route.forwarded += 1
                 route.window.append(delay)
                 route.last_delay_s = delay

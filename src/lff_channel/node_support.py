@@ -14,11 +14,21 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["LATE_THRESHOLD_S", "TickStats", "Trace", "EstopInterface", "run_node"]
+__all__ = ["LATE_THRESHOLD_S", "TickStats", "Trace", "EstopInterface", "raw_publish", "run_node"]
 
 # A tick is "late" when its period exceeds 1.5 ms (at the nominal 1 kHz: half a period late).
 LATE_THRESHOLD_S = 1.5e-3
 _WINDOW = 1 << 17  # periods kept for the percentiles (~131 s at 1 kHz); counts cover the whole run
+
+
+def raw_publish(publisher: Any) -> Callable[[bytes], None]:
+    """A function publishing serialized bytes on ``publisher``: the bound ``publish_raw`` of its rcl
+    handle, without ``Publisher.publish``'s per-call type checks and handle context manager (~0.7 us of
+    ~2.6 us per message; the composed graph publishes 20 messages per 1 ms tick). The nodes never destroy
+    a publisher while a callback runs (the executor is shut down first); a call after the context was
+    shut down raises RCLError like ``publish`` does."""
+    fn = getattr(publisher.handle, "publish_raw", None)
+    return fn if fn is not None else publisher.publish
 
 
 class TickStats:

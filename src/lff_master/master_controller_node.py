@@ -20,6 +20,7 @@ energy}``, ``/lff/master/state``. Services ``~/estop``, ``~/reset``. See docs/no
 
 from __future__ import annotations
 
+import math
 import time
 import traceback
 from collections.abc import Mapping
@@ -42,7 +43,7 @@ from lff_channel.msg_convert import (
     parse_twist,
     parse_wrench_stamped,
 )
-from lff_channel.node_support import EstopInterface, TickStats, Trace, run_node
+from lff_channel.node_support import EstopInterface, TickStats, Trace, raw_publish, run_node
 from lff_channel.qos import CONTROL_PUB_QOS, CONTROL_SUB_QOS, DIAGNOSTICS_QOS
 from lff_channel.ros_params import ParamSnapshot, Snapshot
 from lff_interfaces.msg import MasterState, PortEnergy
@@ -160,6 +161,8 @@ class MasterControllerNode(Node):
         self._pack_wrench = WrenchStampedPacker(self._frame_id)
         self._pack_energy = PortEnergyPacker(self._frame_id, n)
         self._pack_state = MasterStatePacker(self._frame_id, n)
+        self._send_cmd, self._send_twist, self._send_wrench, self._send_energy, self._send_state = (
+            raw_publish(p) for p in (self._pub_cmd, self._pub_twist, self._pub_wrench, self._pub_energy, self._pub_state))
 
         # subscriptions: raw CDR (parsed in msg_convert), one-argument callbacks (a (msg, info) callback
         # crashes the EventsExecutor)
@@ -323,7 +326,7 @@ class MasterControllerNode(Node):
                     extra_damping_Ns_m=out.extra_damping_Ns_m,
                 ),
             )
-            if not np.all(np.isfinite(step.force_command)):
+            if not all(map(math.isfinite, step.force_command.tolist())):
                 raise FloatingPointError(f"non-finite force command {step.force_command}")
         except Exception as exc:  # never let a fault reach the actuator: zero, latch, report
             self._controller_errors += 1
@@ -349,20 +352,19 @@ class MasterControllerNode(Node):
 
     def _publish_zero_command(self) -> None:
         sec, nsec = divmod(self._now_ns(), 1_000_000_000)
-        self._pub_cmd.publish(self._pack_cmd.pack(sec, nsec, self._zero))
+        self._send_cmd(self._pack_cmd.pack(sec, nsec, self._zero))
 
     def _publish(self, step: Any, out: Any, cfg: MasterConfig) -> None:
         ns = self._now_ns()
         self._t_tick = ns * 1e-9
         sec, nsec = divmod(ns, 1_000_000_000)
-        self._pub_cmd.publish(self._pack_cmd.pack(sec, nsec, step.force_command))
-        self._pub_twist.publish(self._pack_twist.pack(step.v_m))
-        self._pub_wrench.publish(self._pack_wrench.pack(sec, nsec, step.f_h))
-        self._pub_energy.publish(
-            self._pack_energy.pack(sec, nsec, self.controller.ticks, step.e_in, step.e_out, step.x_m))
+        self._send_cmd(self._pack_cmd.pack(sec, nsec, step.force_command))
+        self._send_twist(self._pack_twist.pack(step.v_m))
+        self._send_wrench(self._pack_wrench.pack(sec, nsec, step.f_h))
+        self._send_energy(self._pack_energy.pack(sec, nsec, self.controller.ticks, step.e_in, step.e_out, step.x_m))
 
         # MasterState: every field, in the message's order (msg_convert.MASTER_STATE_ARRAYS for the arrays)
-        self._pub_state.publish(self._pack_state.pack(
+        self._send_state(self._pack_state.pack(
             sec, nsec, self.controller.ticks, out.state, cfg.master.schedule.kind, cfg.master.passivity.method,
             (step.alpha, step.alpha_dot, step.gamma, step.p_obs, step.e_obs_gain, step.w_m, step.beta, step.f_h,
              self._f_e, step.f_m, step.force_command, step.x_m, step.v_m),

@@ -37,7 +37,7 @@ from lff_channel.msg_convert import (
     WrenchStampedPacker,
     parse_wrench_stamped,
 )
-from lff_channel.node_support import TickStats, Trace, run_node
+from lff_channel.node_support import TickStats, Trace, raw_publish, run_node
 from lff_channel.qos import CONTROL_PUB_QOS, CONTROL_SUB_QOS
 from lff_channel.ros_params import ParamSnapshot, Snapshot
 from lff_interfaces.msg import OperatorTarget
@@ -71,10 +71,12 @@ def build_device_sim_config(v: Mapping[str, Any]) -> DeviceSimConfig:
     return DeviceSimConfig(device, operator, sensor, float(v["command_timeout_s"]), float(v["command_max_abs"]))
 
 
-def phase_at(traj: Trajectory, t: float) -> tuple[str, int]:
+def phase_at(traj: Trajectory, t: float, bounds: list[tuple[float, float, str]] | None = None) -> tuple[str, int]:
     """Phase label and segment index of the trajectory at ``t`` (the start rest belongs to segment 0,
-    after the end: the last segment, as the lockstep's phase mask)."""
-    bounds = traj.segment_bounds()
+    after the end: the last segment, as the lockstep's phase mask). ``bounds``: ``traj.segment_bounds()``
+    if the caller keeps them (the node does: its trajectory is read-only)."""
+    if bounds is None:
+        bounds = traj.segment_bounds()
     for k, (start, end, label) in enumerate(bounds):
         if t < end:
             return (label if t >= start else bounds[0][2]), k
@@ -133,6 +135,9 @@ class MasterDeviceSimNode(Node):
         self._pack_ft = WrenchStampedPacker(str(v["ft_frame_id"]))
         self._pack_twist = TwistPacker()
         self._pack_target = OperatorTargetPacker(str(v["command_frame_id"]))
+        self._send_ft, self._send_twist, self._send_target = (
+            raw_publish(p) for p in (self._pub_ft, self._pub_twist, self._pub_target))
+        self._bounds = self.trajectory.segment_bounds()
         self.create_subscription(WrenchStamped, TOPICS["command"], self._on_command, CONTROL_SUB_QOS, raw=True)
         self.create_service(Trigger, "~/start", self._on_start)
         self._timer = self.create_timer(self.dt, self._tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -186,7 +191,7 @@ class MasterDeviceSimNode(Node):
         cfg = self._params.current.built
         sim = self.sim
         sim.device, sim.operator = cfg.device, cfg.operator  # live model changes at the tick boundary
-        if sim.sensor != cfg.sensor:
+        if sim.sensor is not cfg.sensor and sim.sensor != cfg.sensor:
             sim.sensor = cfg.sensor  # the noise generator keeps its stream (seed is read-only)
 
         now = time.monotonic()
@@ -208,14 +213,14 @@ class MasterDeviceSimNode(Node):
             self._x_d, self._dx_d = self.trajectory.desired(self._t_traj)
         f, vel = sim.sense()
         self._last_f = f
-        label, segment = phase_at(self.trajectory, self._t_traj if self._t_traj >= 0.0 else 0.0)
+        label, segment = phase_at(self.trajectory, self._t_traj if self._t_traj >= 0.0 else 0.0, self._bounds)
 
         ns = time.time_ns() if self._system_time else self._ros_clock.now().nanoseconds
         sec, nsec = divmod(ns, 1_000_000_000)
         try:
-            self._pub_ft.publish(self._pack_ft.pack(sec, nsec, f))
-            self._pub_twist.publish(self._pack_twist.pack(vel))
-            self._pub_target.publish(self._pack_target.pack(sec, nsec, self._x_d, self._dx_d, label, segment))
+            self._send_ft(self._pack_ft.pack(sec, nsec, f))
+            self._send_twist(self._pack_twist.pack(vel))
+            self._send_target(self._pack_target.pack(sec, nsec, self._x_d, self._dx_d, label, segment))
         except RCLError:
             if self.context.ok():
                 raise

@@ -20,6 +20,7 @@ robot inputs silent (hardware) or e-stop (``~/estop``, ``/lff/estop``) -> the ap
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -41,7 +42,7 @@ from lff_channel.msg_convert import (
     parse_twist,
     parse_wrench_stamped,
 )
-from lff_channel.node_support import EstopInterface, TickStats, Trace, run_node
+from lff_channel.node_support import EstopInterface, TickStats, Trace, raw_publish, run_node
 from lff_channel.qos import CONTROL_PUB_QOS, CONTROL_SUB_QOS, DIAGNOSTICS_QOS
 from lff_channel.ros_params import ParamSnapshot, Snapshot
 from lff_interfaces.msg import PortEnergy, SlaveState
@@ -154,6 +155,9 @@ class SlaveNode(Node):
         self._pub_coupling = self.create_publisher(WrenchStamped, TOPICS["to_master_coupling"], CONTROL_PUB_QOS)
         self._pub_energy = self.create_publisher(PortEnergy, TOPICS["to_master_energy"], CONTROL_PUB_QOS)
         self._pub_state = self.create_publisher(SlaveState, TOPICS["state"], DIAGNOSTICS_QOS)
+        self._send_twist, self._send_wrench, self._send_coupling, self._send_energy, self._send_state = (
+            raw_publish(p) for p in (self._pub_twist, self._pub_wrench, self._pub_coupling, self._pub_energy,
+                                     self._pub_state))
         self._pack_twist = TwistPacker()
         self._pack_wrench = WrenchStampedPacker(frame)
         self._pack_energy = PortEnergyPacker(frame, n)
@@ -299,7 +303,8 @@ class SlaveNode(Node):
 
         self.controller.receive_master_energy(cfg.controller, self._e_m, now)
         x_cmd = self._x_cmd                   # held when the master is silent
-        v_cmd = self._v_cmd * out.slave_fade  # -> 0 when the master is silent: the slave holds x_cmd
+        # -> 0 when the master is silent: the slave holds x_cmd (a fade of 1 is skipped: x * 1.0 is x)
+        v_cmd = self._v_cmd * out.slave_fade if out.slave_fade != 1.0 else self._v_cmd
         if self.hardware:
             robot_ok = not self.supervisor.watchdog("robot_twist").expired(now, cfg.safety.input_timeout_s)
             v_s = self._robot_v if robot_ok else self._zero
@@ -310,7 +315,7 @@ class SlaveNode(Node):
             f_e = wall_force(cfg.wall, x_s, v_s)
         ss = self.controller.step(cfg.controller, x_cmd=x_cmd, v_cmd=v_cmd, x_s=x_s, v_s=v_s, dt=self.dt, fade=out.fade)
         f_c = ss.f_c
-        if not np.all(np.isfinite(f_c)):
+        if not all(map(math.isfinite, f_c.tolist())):
             f_c = self._zero
             self.estop.trigger("non-finite coupling force")
         self._ticks += 1
@@ -335,14 +340,14 @@ class SlaveNode(Node):
         sec, nsec = divmod(ns, 1_000_000_000)
         if self._pub_command is not None:
             self._pub_command.publish(self._pack_command.pack(sec, nsec, f_c))
-        self._pub_twist.publish(self._pack_twist.pack(v_s))
+        self._send_twist(self._pack_twist.pack(v_s))
         wrench = self._pack_wrench
-        self._pub_wrench.publish(wrench.pack(sec, nsec, f_e))
-        self._pub_coupling.publish(wrench.pack(sec, nsec, f_c))
+        self._send_wrench(wrench.pack(sec, nsec, f_e))
+        self._send_coupling(wrench.pack(sec, nsec, f_c))
         energy = self.controller.energy
-        self._pub_energy.publish(self._pack_energy.pack(sec, nsec, self._ticks, energy.e_in, energy.e_out, x_s))
+        self._send_energy(self._pack_energy.pack(sec, nsec, self._ticks, energy.e_in, energy.e_out, x_s))
         # SlaveState: every field, in the message's order (msg_convert.SLAVE_STATE_ARRAYS for the arrays)
-        self._pub_state.publish(self._pack_state.pack(
+        self._send_state(self._pack_state.pack(
             sec, nsec, self._ticks, (x_cmd, ss.x_ref, x_s, v_s, f_c, f_e, ss.w_s), ss.limited))
 
     # ------------------------------------------------------------------ public API
