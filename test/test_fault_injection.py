@@ -72,8 +72,17 @@ FALLBACK_DAMPING = 20.0
 BACKWARD_DELAY_S = 0.015
 OBSERVER_TOL_J = -1e-9
 STALL_MS = 5.0         # a gap between two force commands longer than this: the controller did not run
-BETA_MAX = 1000.0      # master_controller bilateral.beta_max
-V_FLOOR = 1e-4         # master_controller passivity.v_floor
+
+
+def _config_value(node: str, name: str) -> Any:
+    """A parameter as bringup resolves it (config/lff.yaml over the specs' defaults)."""
+    from lff_bringup.config import DEFAULT_CONFIG, load_config_file, resolve_graph
+
+    overrides = load_config_file(DEFAULT_CONFIG) if DEFAULT_CONFIG.is_file() else {}
+    return resolve_graph({k: dict(v) for k, v in overrides.items()})[node][name]
+
+
+BETA_MAX = float(_config_value("master_controller", "bilateral.beta_max"))  # the master channel PC's cap
 
 REPORT: dict[str, Any] = {}
 
@@ -207,13 +216,12 @@ def _w_m_violations(ms: dict[str, np.ndarray]) -> dict[str, Any]:
     """Where the master channel observer W_M went below -1e-9 J, and why.
 
     W_M can only fall below zero on a tick whose output the master's channel PC could not absorb: its
-    damping at the cap ``bilateral.beta_max`` (or |V_m| under the velocity floor, where beta is computed with
-    the floor). That is the known defect of the impedance-type PC (test_multihost reports it as xfail); a
-    drop below zero on any other tick is a new violation."""
-    w, beta, v = ms["e_obs_channel"], ms["beta"], ms["velocity"]
+    damping at the cap ``bilateral.beta_max``. That is the known defect of the impedance-type PC
+    (test_multihost reports it as xfail); a drop below zero on any other tick is a new violation."""
+    w, beta = ms["e_obs_channel"], ms["beta"]
     below = w < OBSERVER_TOL_J
     dropped = np.r_[False, np.diff(w) < -1e-12] & below  # ticks that made (more) energy
-    at_cap = (beta >= BETA_MAX - 1e-9) | (np.abs(v) < V_FLOOR)
+    at_cap = beta >= BETA_MAX * (1.0 - 1e-12)
     other = dropped & ~at_cap
     return {"w_m_min_J": float(np.min(w)) if w.size else math.nan, "ticks_below": int(below.sum()),
             "ticks_creating": int(dropped.sum()), "ticks_creating_at_beta_max": int((dropped & at_cap).sum()),
@@ -635,10 +643,10 @@ def test_killed_slave_in_one_isolated_bringup_stops_the_whole_graph(ros, bringup
            "last_state": str(ms["state"][-1]), "fallback_reached": bool(np.any(ms["alpha"][ms["t"] > t_kill] == 0.0)),
            "outputs": outputs}
     REPORT["slave_killed_one_bringup"] = row
+    # (what this process received last is only a lower bound: samples in flight die with their writer)
     _say(f"one isolated bringup, slave SIGKILL: bringup exits 1 naming it; the master process is gone "
-         f"{row['master_process_gone_after_kill_ms']:.0f} ms after the kill, its last command received here "
-         f"{row['last_command_after_kill_ms']:.1f} ms after it ({row['last_command_N']:+.2f} N, state "
-         f"{row['last_state']}, fallback reached: {row['fallback_reached']})")
+         f"{row['master_process_gone_after_kill_ms']:.0f} ms after the kill; last command received "
+         f"{row['last_command_N']:+.2f} N, state {row['last_state']}, fallback reached: {row['fallback_reached']}")
     assert row["master_process_gone_after_kill_ms"] < 10000.0
 
 
