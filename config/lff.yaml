@@ -34,7 +34,7 @@ master_controller:
     bilateral:
       c2: 1.0                                # Environmental force feedback gain C2 (eq. 2) [1]; 0..10
       channel_tdpa: true                     # Master-side channel TDPA passivity controller on
-      beta_max: 100000.0                     # Cap of the channel PC damping beta (its force beta V never exceeds |F~_m|) [N s/m]; 0..1e+06
+      beta_max: 100000000.0                  # Cap of the channel PC damping beta, a numeric guard (its force beta V never exceeds |F~_m|) [N s/m]; 0..1e+12
     ft:
       lowpass_hz: 0.0                        # F/T first-order low-pass cutoff (0 = off) [Hz]; 0..500
       deadband: 0.0                          # F/T soft deadband [N]; 0..20

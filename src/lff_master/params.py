@@ -47,7 +47,7 @@ MASTER_CONTROLLER_PARAMS: list[ParamSpec] = COMMON + [
     ParamSpec("passivity.gamma_release", 0.0, "Passive force filter: release time constant of gamma (0 = off)", "s", 0.0, 1.0),
     ParamSpec("bilateral.c2", 1.0, "Environmental force feedback gain C2 (eq. 2)", "1", 0.0, 10.0),
     ParamSpec("bilateral.channel_tdpa", True, "Master-side channel TDPA passivity controller on"),
-    ParamSpec("bilateral.beta_max", 1e5, "Cap of the channel PC damping beta (its force beta V never exceeds |F~_m|)", "N s/m", 0.0, 1e6),
+    ParamSpec("bilateral.beta_max", 1e8, "Cap of the channel PC damping beta (a numeric guard: its force beta V never exceeds |F~_m|, so beta grows as 1/|V| near reversals)", "N s/m", 0.0, 1e12),
     ParamSpec("ft.lowpass_hz", 0.0, "F/T first-order low-pass cutoff (0 = off)", "Hz", 0.0, 500.0),
     ParamSpec("ft.deadband", 0.0, "F/T soft deadband", "N", 0.0, 20.0),
     ParamSpec("ft.saturation", 100.0, "F/T saturation per axis", "N", 1e-3, 1000.0),

@@ -83,7 +83,7 @@ class MasterParams:
     ft: FTConditioningParams = field(default_factory=FTConditioningParams)
     c2: float = 1.0
     channel_tdpa: bool = True
-    beta_max_Ns_m: float = 1e5
+    beta_max_Ns_m: float = 1e8
     alpha_rate_max_per_s: float = 500.0
     force_limit_N: float = 60.0
     force_rate_limit_N_s: float = 20000.0
