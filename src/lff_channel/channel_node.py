@@ -128,6 +128,12 @@ class ChannelNode(Node):
         # Deliver a packet at the tick nearest its due time (not the first tick after it): the tick
         # quantisation error becomes +-half a tick around the configured delay instead of 0..1 tick late.
         self._lead_s = 0.5 / self._tick_rate_hz
+        # Every arriving packet is also a delivery opportunity for its direction (no extra wake-up: the
+        # executor is awake): what is due within a quarter tick of it goes out now. With a periodic sender
+        # and a delay that is a whole number of its periods (the default graph: 1 kHz, 15 ms), packet k+N
+        # arrives when packet k is due, so the delay is applied to within the sender's tick jitter instead of
+        # +-half a delivery tick. (The other direction's packets arrive at an unrelated phase: not used.)
+        self._arrival_window_s = 0.25 / self._tick_rate_hz
 
         stats_cls = self._import_stats_type()
         self._stats_cls = stats_cls
@@ -285,13 +291,21 @@ class ChannelNode(Node):
         return time.monotonic() - self._t0
 
     def _on_raw(self, index: int, data: bytes) -> None:
-        """Per-message callback: stamp and queue the bytes, nothing else."""
+        """Per-message callback: stamp and queue the bytes, then deliver what is due about now."""
         t_recv = self._now()
         route = self._routes[index]
+        limit = t_recv + self._arrival_window_s
+        ready: list[Delivered[tuple[int, bytes]]] = []
         with self._lock:
             route.received += 1
-            if not self._lines[route.direction].push(t_recv, (index, data)):
+            line = self._lines[route.direction]
+            if not line.push(t_recv, (index, data)):
                 route.dropped += 1
+            t_next = line.next_delivery_time()
+            if t_next is not None and t_next <= limit:
+                ready = line.pop_ready(limit)
+        if ready:
+            self._deliver(ready)
 
     def _on_tick(self) -> None:
         """Delivery timer: publish the packets that are due, in delivery order per direction."""
@@ -301,8 +315,10 @@ class ChannelNode(Node):
             for line in self._lines.values():
                 if line:
                     ready.extend(line.pop_ready(due))
-        if not ready:
-            return
+        if ready:
+            self._deliver(ready)
+
+    def _deliver(self, ready: list[Delivered[tuple[int, bytes]]]) -> None:
         applied: list[tuple[_Route, float]] = []
         routes, now = self._routes, self._now
         for packet in ready:
