@@ -400,8 +400,10 @@ def test_in_process_composition_stats_and_live_change(context: Context) -> None:
         assert stats["type"] == "geometry_msgs/msg/WrenchStamped"
         assert stats["configured_delay_s"] == pytest.approx(0.02)
         assert stats["dropped"] == 0 and stats["forwarded"] >= len(got) > 0
-        # Node-internal applied delay: +-half a tick around the configured value, plus executor latency.
-        assert abs(stats["delay_p50_s"] - 0.02) <= 0.6e-3
+        # Node-internal applied delay. A 1 kHz sender and a delay of whole sender periods: packet k+20
+        # arrives when packet k is due and delivers it (channel_node._ArrivalLock), so the median is exact
+        # to the sender's tick jitter, not +-half a delivery tick (the bound otherwise, plus executor latency).
+        assert abs(stats["delay_p50_s"] - 0.02) <= 0.25e-3
         assert stats["delay_mean_total_s"] == pytest.approx(0.02, abs=1e-3)
         assert got[-1].header.frame_id == FRAME_ID
         assert chan.stats()["/lff/test/inproc/back_in"]["connected"] is False  # nobody publishes there

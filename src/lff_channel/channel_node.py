@@ -82,6 +82,26 @@ def import_message_type(type_name: str) -> type:
 
 
 @dataclass
+class _ArrivalLock:
+    """Whether one direction's packets fall due just as that direction's own packets arrive: a periodic
+    sender and a delay of a whole number of its periods (the default graph: 1 kHz senders, 15 ms). Then
+    the arrivals deliver on time and the delivery tick must not take those packets up to half a tick
+    early; it only delivers what is overdue. An arrival that finds neither a packet due within the
+    arrival window nor the last delivered packet's due time within it is a miss and unlocks at once
+    (a delay that is not a whole number of sender periods, jitter, a stopped sender)."""
+
+    hits: int = 0
+    last_due: float = -math.inf       # due time of the newest delivered packet of the direction
+    last_arrival: float = -math.inf
+
+    LOCK_AFTER = 3                    # consecutive hits
+
+    @property
+    def locked(self) -> bool:
+        return self.hits >= self.LOCK_AFTER
+
+
+@dataclass
 class _Route:
     """One relayed topic pair and its counters."""
 
@@ -132,8 +152,10 @@ class ChannelNode(Node):
         # executor is awake): what is due within a quarter tick of it goes out now. With a periodic sender
         # and a delay that is a whole number of its periods (the default graph: 1 kHz, 15 ms), packet k+N
         # arrives when packet k is due, so the delay is applied to within the sender's tick jitter instead of
-        # +-half a delivery tick. (The other direction's packets arrive at an unrelated phase: not used.)
+        # +-half a delivery tick; _ArrivalLock keeps the tick from taking those packets early. (The other
+        # direction's packets arrive at an unrelated phase: not used.)
         self._arrival_window_s = 0.25 / self._tick_rate_hz
+        self._arrival = {direction: _ArrivalLock() for direction in DIRECTIONS}
 
         stats_cls = self._import_stats_type()
         self._stats_cls = stats_cls
@@ -298,23 +320,36 @@ class ChannelNode(Node):
         ready: list[Delivered[tuple[int, bytes]]] = []
         with self._lock:
             route.received += 1
-            line = self._lines[route.direction]
+            line, lock = self._lines[route.direction], self._arrival[route.direction]
             if not line.push(t_recv, (index, data)):
                 route.dropped += 1
+            lock.last_arrival = t_recv
             t_next = line.next_delivery_time()
             if t_next is not None and t_next <= limit:
                 ready = line.pop_ready(limit)
+                lock.last_due = ready[-1].t_deliver
+                lock.hits += 1
+            elif abs(lock.last_due - t_recv) <= self._arrival_window_s:
+                lock.hits += 1  # the tick delivered it already, the arrival would have been on time
+            else:
+                lock.hits = 0
         if ready:
             self._deliver(ready)
 
     def _on_tick(self) -> None:
         """Delivery timer: publish the packets that are due, in delivery order per direction."""
-        due = self._now() + self._lead_s
+        now = self._now()
         with self._lock:
             ready: list[Delivered[tuple[int, bytes]]] = []
-            for line in self._lines.values():
+            for direction, line in self._lines.items():
                 if line:
-                    ready.extend(line.pop_ready(due))
+                    lock = self._arrival[direction]
+                    if lock.locked and now - lock.last_arrival > 2.0 / self._tick_rate_hz:
+                        lock.hits = 0  # the sender went quiet: nothing to wait for
+                    packets = line.pop_ready(now if lock.locked else now + self._lead_s)
+                    if packets:
+                        lock.last_due = packets[-1].t_deliver
+                        ready.extend(packets)
         if ready:
             self._deliver(ready)
 
