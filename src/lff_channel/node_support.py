@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["LATE_THRESHOLD_S", "TickStats", "Trace", "EstopInterface", "raw_publish", "run_node"]
+__all__ = ["LATE_THRESHOLD_S", "TickStats", "Trace", "EstopInterface", "Throttle", "raw_publish", "run_node"]
 
 # A tick is "late" when its period exceeds 1.5 ms (at the nominal 1 kHz: half a period late).
 LATE_THRESHOLD_S = 1.5e-3
@@ -29,6 +29,24 @@ def raw_publish(publisher: Any) -> Callable[[bytes], None]:
     shut down raises RCLError like ``publish`` does."""
     fn = getattr(publisher.handle, "publish_raw", None)
     return fn if fn is not None else publisher.publish
+
+
+class Throttle:
+    """True at most once per ``period_s`` (steady clock): the check of rclpy's ``throttle_duration_sec``
+    for one call site, done before the message is formatted and before rclpy inspects the caller's frame
+    (``inspect`` plus a ``stat`` of the source file on every call, throttled or not: tens of us, paid per
+    rejected sample, i.e. most when a loaded machine delivers stale samples)."""
+
+    def __init__(self, period_s: float = 1.0) -> None:
+        self.period_s = period_s
+        self._last = -math.inf
+
+    def __call__(self) -> bool:
+        now = time.monotonic()
+        if now - self._last < self.period_s:
+            return False
+        self._last = now
+        return True
 
 
 class TickStats:

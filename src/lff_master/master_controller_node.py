@@ -43,7 +43,7 @@ from lff_channel.msg_convert import (
     parse_twist,
     parse_wrench_stamped,
 )
-from lff_channel.node_support import EstopInterface, TickStats, Trace, raw_publish, run_node
+from lff_channel.node_support import EstopInterface, Throttle, TickStats, Trace, raw_publish, run_node
 from lff_channel.qos import CONTROL_PUB_QOS, CONTROL_SUB_QOS, DIAGNOSTICS_QOS
 from lff_channel.ros_params import ParamSnapshot, Snapshot
 from lff_interfaces.msg import MasterState, PortEnergy
@@ -148,6 +148,7 @@ class MasterControllerNode(Node):
         # stamps and ages on the node clock; without sim time that is the system clock, read cheaply
         self._system_time = not bool(self.get_parameter("use_sim_time").value)
         self._stats = TickStats()
+        self._reject_throttle = Throttle(1.0)
         self._trace: Trace | None = None
 
         # publishers: everything at 1 kHz is serialised here (raw CDR bytes, msg_convert), MasterState too
@@ -211,9 +212,8 @@ class MasterControllerNode(Node):
         return self._now_ns() * 1e-9
 
     def _reject_log(self, key: str) -> None:
-        self.get_logger().warning(
-            f"rejected {self._val[key].last_reason} (total {self._val[key].rejected})", throttle_duration_sec=1.0
-        )
+        if self._reject_throttle():  # at most one line a second (all inputs share it, as rclpy's throttle did)
+            self.get_logger().warning(f"rejected {self._val[key].last_reason} (total {self._val[key].rejected})")
 
     def _on_ft(self, data: bytes) -> None:
         try:

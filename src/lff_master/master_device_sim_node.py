@@ -37,7 +37,7 @@ from lff_channel.msg_convert import (
     WrenchStampedPacker,
     parse_wrench_stamped,
 )
-from lff_channel.node_support import TickStats, Trace, raw_publish, run_node
+from lff_channel.node_support import Throttle, TickStats, Trace, raw_publish, run_node
 from lff_channel.qos import CONTROL_PUB_QOS, CONTROL_SUB_QOS
 from lff_channel.ros_params import ParamSnapshot, Snapshot
 from lff_interfaces.msg import OperatorTarget
@@ -127,6 +127,7 @@ class MasterDeviceSimNode(Node):
         self._ros_clock = self.get_clock()
         self._system_time = not bool(self.get_parameter("use_sim_time").value)
         self._stats = TickStats()
+        self._reject_throttle = Throttle(1.0)
         self._trace: Trace | None = None
 
         self._pub_ft = self.create_publisher(WrenchStamped, TOPICS["ft"], CONTROL_PUB_QOS)
@@ -179,9 +180,8 @@ class MasterDeviceSimNode(Node):
             self._u_last_s = time.monotonic()
             if self._autostart and self._start_tick is None:
                 self.start()
-        else:
-            self.get_logger().warning(f"rejected {self._cmd_val.last_reason} (total {self._cmd_val.rejected})",
-                                      throttle_duration_sec=1.0)
+        elif self._reject_throttle():
+            self.get_logger().warning(f"rejected {self._cmd_val.last_reason} (total {self._cmd_val.rejected})")
 
     # ------------------------------------------------------------------ tick
     def _tick(self) -> None:
