@@ -11,7 +11,10 @@ Per tick (paper eq. 1-11):
   5. u <- alpha F_h - F~_m - gamma V_m: the actuator command (eq. 6, the human supplies F_h), then the
      output stage: fade factor (watchdogs), force saturation and force-rate limit.
 The node calls :meth:`MasterController.step` once per tick with a parameter snapshot; the offline
-lockstep simulation calls the very same method.
+lockstep simulation calls the very same method. A real-time tick that comes after one or more missed
+timer periods passes ``elapsed_ticks`` > 1: every integral of the step (x_m, the energies, the filter, the
+rate limits) then spans the time that really passed, so x_m, sent to the slave as x_cmd, does not drift
+from the device's true position when the loop misses ticks (lockstep always passes 1).
 """
 
 from __future__ import annotations
@@ -167,6 +170,7 @@ class MasterController:
     f_c_held: FloatArray = field(init=False)
     f_e_held: FloatArray = field(init=False)
     ticks: int = 0
+    elapsed: int = 0  # nominal periods integrated so far (== ticks when no tick was missed)
     _method: tuple[str, str] | None = None
 
     def __post_init__(self) -> None:
@@ -184,11 +188,19 @@ class MasterController:
         self.f_c_held = np.zeros(self.n_dof)
         self.f_e_held = np.zeros(self.n_dof)
 
-    def step(self, params: MasterParams, inputs: MasterInputs) -> MasterStep:
+    def step(self, params: MasterParams, inputs: MasterInputs, elapsed_ticks: int = 1) -> MasterStep:
+        """One control tick. ``elapsed_ticks``: nominal periods since the previous step (>= 1; 2 when the
+        timer skipped one period); the step integrates over ``elapsed_ticks * dt`` with its inputs held
+        (zero-order hold, as the device saw the previous command)."""
         # Factors of exactly 1 (fades, alpha_scale: the normal case) and a zero extra damping are skipped:
         # x * 1.0 and x + 0.0 (x never -0.0 here) are x bit for bit, and each numpy call on these tiny
         # arrays costs ~0.5 us.
-        dt = self.dt
+        if elapsed_ticks == 1:
+            dt = self.dt
+        else:
+            if not (isinstance(elapsed_ticks, int) and elapsed_ticks >= 1):
+                raise MasterParamError(f"elapsed_ticks must be an int >= 1, got {elapsed_ticks!r}")
+            dt = self.dt * elapsed_ticks
         method = (params.schedule.kind, params.passivity.method)
         if self._method is not None and method[1] != self._method[1]:
             # a new passivity method starts with fresh observers (no debt or energy carried across)
@@ -222,7 +234,7 @@ class MasterController:
         self.alpha = alpha
 
         # a physical bound on how fast the slave's input energy can grow rejects bogus energy packets
-        self.channel.receive(inputs.e_in_slave_received, now_s=self.ticks * dt, max_power_W=params.max_channel_power_W)
+        self.channel.receive(inputs.e_in_slave_received, now_s=self.elapsed * self.dt, max_power_W=params.max_channel_power_W)
         f_c_rx = _vector(inputs.f_c_received, self.n_dof)
         if f_c_rx is not None:
             self.f_c_held = f_c_rx.copy()
@@ -250,6 +262,7 @@ class MasterController:
         self.u_prev = u
         self.x_m = self.x_m + v_m * dt
         self.ticks += 1
+        self.elapsed += elapsed_ticks
         return MasterStep(
             force_command=u,
             f_h=f_h,
