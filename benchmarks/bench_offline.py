@@ -34,7 +34,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--duration", type=float, default=10.0, help="simulated seconds per run")
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--sweep-runs", type=int, default=8)
+    ap.add_argument("--sweep-runs", type=int, default=8, help="runs of the sweep throughput part (0: skip it)")
     ap.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1))
     args = ap.parse_args()
     print(f"offline lockstep, {args.duration:.0f} simulated s per run, median of {args.repeats} (machine: {os.cpu_count()} cores)")
@@ -43,6 +43,8 @@ def main() -> int:
         per_tick_us = 1e6 / (med * 1000.0)
         extra = f"  ratio to the {TARGET_1DOF:.0f}x target: {med / TARGET_1DOF:.2f}" if n == 1 else ""
         print(f"  {n}-DoF: {med:7.1f}x real time (worst {worst:.1f}x), {per_tick_us:6.1f} us per 1 ms tick{extra}")
+    if args.sweep_runs <= 0:
+        return 0
     cases = load_cases()
     alphas = np.linspace(0.2, 2.0, args.sweep_runs)
     jobs = [(f"alpha_max={a:.2f}", case_values({}, cases["fig14_tdpa"], [f"master_controller.gain.alpha_max={a:.4f}"])) for a in alphas]
