@@ -115,3 +115,36 @@ def test_elapsed_ticks_one_is_the_nominal_step_bit_for_bit() -> None:
 def test_elapsed_ticks_must_be_a_positive_int(bad) -> None:
     with pytest.raises(MasterParamError):
         MasterController(1, P).step(MasterParams(), _inputs(0.0, 0.0, 0.0), elapsed_ticks=bad)
+
+
+def test_x_m_follows_the_device_when_the_timer_skips_calls() -> None:
+    """A device moving at V_m(t) = 0.3 sin(2 pi 0.5 t) m/s for 10 s, a 1 kHz timer that skips 3 % of its
+    calls and fires the others up to 0.6 periods late: with TickClock the master's x_m (x_cmd) stays
+    within two periods' motion (0.6 mm) of the device's true position; integrating each call over the
+    nominal period would lose the skipped periods (the drift this guards against, >> 1 mm here)."""
+    rng = np.random.default_rng(11)
+    params = MasterParams()
+    with_clock, nominal = MasterController(1, P), MasterController(1, P)
+    clock = TickClock(P)
+    w = 2.0 * np.pi * 0.5
+
+    def v_at(slot: int) -> float:
+        return 0.3 * float(np.sin(w * slot * P))
+
+    worst, worst_nominal, slot = 0.0, 0.0, 0
+    # device truth: x(t_slot) = integral of V over the periods up to this slot (sampled like the controller)
+    x_true, last = 0.0, 0
+    while slot < 10_000:
+        slot += 2 if rng.random() < 0.03 else 1
+        late = float(rng.uniform(0.0, 0.6))
+        # the device moved over the slots since the last call with the velocity sampled at that call
+        v = v_at(last)
+        x_true += v * (slot - last) * P
+        inp = _inputs(0.0, v, 0.0)
+        with_clock.step(params, inp, elapsed_ticks=clock.elapsed((slot + late) * P))
+        nominal.step(params, inp)
+        last = slot
+        worst = max(worst, abs(with_clock.x_m[0] - x_true))
+        worst_nominal = max(worst_nominal, abs(nominal.x_m[0] - x_true))
+    assert worst <= 2 * 0.3 * P  # +-1 period of counting (the first call's phase) + the held velocity
+    assert worst_nominal > 1e-3
