@@ -10,9 +10,10 @@ over the time that really passed (``MasterController.step(..., elapsed_ticks=k)`
 
 Counting: the call at steady time t belongs to slot S = floor((t - t0) / period + lead) (t0: the first
 call; ``lead`` tolerates calls a little earlier than the first call's phase). A call is granted
-max(1, S - I) periods, I the periods granted so far, so the total never falls behind the wall clock and
-is ahead of it by at most one period after a call that was late by more than ``1 - lead`` periods; the
-next missed tick absorbs that. A stall longer than ``max_elapsed`` periods is granted ``max_elapsed``
+max(1, S - I) periods, I the periods granted so far, so the total stays within about one period of the
+wall clock either way: behind when the first call was later in its period than a later one by more than
+``lead`` (the next late-enough call catches up), ahead after a call late by more than ``1 - lead``
+periods (the next missed tick absorbs it). Nothing accumulates. A stall longer than ``max_elapsed`` periods is granted ``max_elapsed``
 and the rest is dropped (counted in :attr:`TickClock.dropped`): integrating a long gap with held inputs
 would be a guess, and the watchdogs handle gaps that long.
 """
