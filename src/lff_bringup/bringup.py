@@ -45,6 +45,12 @@ __all__ = ["main", "parse_args", "prepare", "Plan", "StartupError", "live_metric
 
 EXIT_OK, EXIT_NODE_FAILED, EXIT_CONFIG, EXIT_STARTUP = 0, 1, 2, 3
 DEFAULT_SUMMARY = Path("results/bringup/summary.json")
+# isolate: after a node death, the longest wait for the master's fallback (slave data silent 100 ms +
+# fade 50 ms after the last data, plus bringup's 50 ms poll and margin for a loaded machine)
+FAULT_GRACE_S = 0.5
+# isolate: stop order, one stage after the other (supervisor.stop_all): the master controller first (it
+# ramps its command to zero on the way out while the device still applies it), the recorder last
+STOP_STAGES = (("master_controller",), ("master_device_sim", "channel", "slave"), (G.RECORDER.name,))
 
 
 class StartupError(RuntimeError):
@@ -104,6 +110,10 @@ def parse_args(argv: Sequence[str] | None) -> tuple[argparse.Namespace, list[str
     p.add_argument("--input-timeout", type=float, default=5.0, help="hardware: bound of the wait for each driver input [s]")
     p.add_argument("--no-metrics", action="store_true", help="do not collect traces (no RMSE in the summary)")
     p.add_argument("--log-dir", type=Path, default=None, help="isolate: where node logs go (default: a temp dir)")
+    p.add_argument("--fault-grace-s", type=float, default=FAULT_GRACE_S, metavar="S",
+                   help="isolate: when a node other than master_controller dies, keep the master controller and "
+                        "the device running until the master has fallen back, at most S seconds, before stopping "
+                        f"the graph (default {FAULT_GRACE_S:g})")
     p.add_argument("--quiet", action="store_true", help="no summary table on stdout")
     a = p.parse_args(argv)
     return a, ros_args
@@ -184,6 +194,8 @@ def prepare(argv: Sequence[str] | None = None) -> Plan:
         raise ConfigError(f"--rt-priority {a.rt_priority}: must be 1..99 (0 = off)")
     if a.match_timeout <= 0 or a.input_timeout <= 0:
         raise ConfigError("--match-timeout and --input-timeout must be > 0")
+    if not (math.isfinite(a.fault_grace_s) and 0.0 <= a.fault_grace_s <= 10.0):
+        raise ConfigError(f"--fault-grace-s {a.fault_grace_s}: must be 0..10 s")
     trajectory_s = None
     if a.mode == "sim":
         from lff_master.params import trajectory_from_values
@@ -799,6 +811,65 @@ def _stop_recorder_process(state: RunState) -> None:
             continue
 
 
+class _MasterWatch:
+    """isolate: the newest ``MasterState`` of the local master controller (raw bytes, kept by the callback,
+    decoded only while bringup waits for the master's fallback after a node died)."""
+
+    def __init__(self, mon: Monitor) -> None:
+        from lff_channel.qos import CONTROL_SUB_QOS
+        from lff_interfaces.msg import MasterState
+
+        self._cls = MasterState
+        self.latest: bytes | None = None
+        self.count = 0
+        self._sub = mon.node.create_subscription(MasterState, G.T_MASTER_STATE, self._on, CONTROL_SUB_QOS, raw=True)
+
+    def _on(self, data: bytes) -> None:
+        self.latest = data
+        self.count += 1
+
+    def fallen_back(self) -> tuple[bool, str]:
+        """(True, why) once the newest state shows the master out of ``active`` with its command faded
+        (fade 0: command exactly 0) or its slave-data fallback complete (alpha = F~_m = 0)."""
+        if self.latest is None:
+            return False, "no MasterState seen"
+        from rclpy.serialization import deserialize_message
+
+        m = deserialize_message(self.latest, self._cls)
+        faded = all(u == 0.0 for u in m.force_command)
+        fallback = all(a == 0.0 for a in m.alpha) and all(f == 0.0 for f in m.f_m)
+        why = f"state {m.state}" + (f" ({m.fault_reason})" if m.fault_reason else "")
+        return (m.state != "active" and (faded or fallback)), why
+
+
+def _fault_grace(state: RunState, sup: Any, watch: _MasterWatch | None, spin: Any, dead: str) -> None:
+    """After ``dead`` died: keep the master controller (and the device) running until the master has
+    faded its command or completed its fallback, at most ``--fault-grace-s``; then the caller stops the
+    graph (the master first, which ramps its command to zero). Nothing to wait for when the master itself
+    (or the process hosting it) died, when it does not run here, or for a node off the data path (the
+    recorder)."""
+    grace = float(state.plan.args.fault_grace_s)
+    hosts_master = [c for c in sup.children.values() if "master_controller" in c.name.split("+")]
+    if (watch is None or grace <= 0.0 or dead == "master_controller" or dead == G.RECORDER.name
+            or not hosts_master or any(c.proc.poll() is not None for c in hosts_master)):
+        return
+    t0 = time.monotonic()
+    ok, why = watch.fallen_back()
+    while not ok and time.monotonic() - t0 < grace:
+        spin(0.005)
+        if any(c.proc.poll() is not None for c in hosts_master):
+            why = "the master controller's process ended too"
+            break
+        ok, why = watch.fallen_back()
+    waited = time.monotonic() - t0
+    state.extra["fault_grace"] = {"dead": dead, "waited_s": waited, "master_fell_back": ok, "master": why,
+                                  "grace_s": grace}
+    if ok:
+        log(f"master_controller fell back ({why}) {waited * 1e3:.0f} ms after the failure was noticed; stopping the graph")
+    else:
+        log(f"master_controller did not fall back within --fault-grace-s {grace:g} s ({why}); stopping the graph")
+
+
 def run_isolate(state: RunState) -> int:
     import rclpy
     from rclpy.context import Context
@@ -820,6 +891,7 @@ def run_isolate(state: RunState) -> int:
     rclpy.init(**kwargs)
     executor = G.make_executor("events", ctx)
     mon = Monitor(ctx, record_states=want_traces)
+    master_watch = _MasterWatch(mon) if any(n.name == "master_controller" for n in plan.nodes) else None
     executor.add_node(mon.node)
     env = child_env(plan.domain_id)
     code = EXIT_OK
@@ -890,6 +962,7 @@ def run_isolate(state: RunState) -> int:
         state.status = "failed"
         log(f"FAILED: {state.failure}; stopping the other nodes")
         code = EXIT_NODE_FAILED
+        _fault_grace(state, sup, master_watch, spin, exc.node)
     except StartupError as exc:
         state.startup_error = state.failure = str(exc)
         state.status = "start-up check failed"
@@ -902,7 +975,9 @@ def run_isolate(state: RunState) -> int:
         code = EXIT_NODE_FAILED
     finally:
         state.t_end = state.t_end or time.monotonic()
-        sup.stop_all(order=["master_device_sim", "master_controller", "channel", "slave", G.RECORDER.name])
+        t_stop = time.monotonic()
+        sup.stop_all(stages=STOP_STAGES)
+        state.extra["stop_s"] = time.monotonic() - t_stop
         if sup.escalations:
             state.extra["escalations"] = sup.escalations
             log("had to escalate: " + "; ".join(sup.escalations))
@@ -1050,7 +1125,7 @@ def build_summary(state: RunState) -> dict[str, Any]:
         "channel": channel_summary(routes) if routes else {},
         "metrics": state.metrics,
         "record_dir": str(plan.args.record) if plan.args.record else None,
-        **{k: v for k, v in state.extra.items() if k in ("escalations", "leftover_pids", "exits", "log_dir")},
+        **{k: v for k, v in state.extra.items() if k in ("escalations", "leftover_pids", "exits", "log_dir", "fault_grace", "stop_s")},
     }
 
 

@@ -9,7 +9,10 @@ process group, watched for death, and stopped in escalating steps.
   the venv's own interpreter (``sys.executable``), which the bootstrapper already prepared; for any other
   interpreter it is removed so that interpreter's own bootstrapper runs (PLATFORM.md, docs/install.md).
 - Stop: SIGINT to each group, wait; SIGTERM to the rest, wait; SIGKILL to what is still there, reap. Every
-  member of each child's process group is signalled, so nothing a node started survives it.
+  member of each child's process group is signalled, so nothing a node started survives it. ``stages``
+  stops the children in steps, each one completely (with its escalation) before the next: bringup stops
+  the master controller first, so the device (driver or sim) still applies the command ramp the
+  controller publishes on its way out, then the rest, the recorder last.
 """
 
 from __future__ import annotations
@@ -182,13 +185,42 @@ class Supervisor:
                 time.sleep(0.02)
         return [c for c in pending if c.proc.poll() is None or group_members(c.pid)]
 
+    def stage_of(self, stages: Sequence[Sequence[str]]) -> list[list[Child]]:
+        """The children in ``stages`` of node names: a child (label ``a+b``: the nodes of a group process)
+        belongs to the first stage naming one of its nodes; children named nowhere form a last stage."""
+        out: list[list[Child]] = [[] for _ in stages]
+        rest: list[Child] = []
+        for child in self.children.values():
+            nodes = set(child.name.split("+"))
+            for k, stage in enumerate(stages):
+                if nodes & set(stage):
+                    out[k].append(child)
+                    break
+            else:
+                rest.append(child)
+        return [s for s in out + [rest] if s]
+
     def stop_all(self, int_timeout_s: float = 6.0, term_timeout_s: float = 3.0, kill_timeout_s: float = 3.0,
-                 order: Sequence[str] | None = None) -> None:
-        """SIGINT -> SIGTERM -> SIGKILL, each to every member of each child's process group."""
-        names = [n for n in (order or []) if n in self.children]
-        names += [n for n in self.children if n not in names]
+                 order: Sequence[str] | None = None, stages: Sequence[Sequence[str]] | None = None) -> None:
+        """SIGINT -> SIGTERM -> SIGKILL, each to every member of each child's process group; with
+        ``stages`` (lists of node names, :meth:`stage_of`) one stage after the other."""
+        if stages:
+            for group in self.stage_of(stages):
+                self._stop(group, int_timeout_s, term_timeout_s, kill_timeout_s)
+        else:
+            names = [n for n in (order or []) if n in self.children]
+            names += [n for n in self.children if n not in names]
+            self._stop([self.children[n] for n in names], int_timeout_s, term_timeout_s, kill_timeout_s)
+        for child in self.children.values():
+            try:
+                child.proc.wait(timeout=1.0)
+            except subprocess.TimeoutExpired:  # pragma: no cover (SIGKILL failed?)
+                pass
+            if not child.exit_reason:
+                child.exit_reason = describe_exit(child.proc.returncode, self.exit_codes)
+
+    def _stop(self, pending: list[Child], int_timeout_s: float, term_timeout_s: float, kill_timeout_s: float) -> None:
         steps = ((signal.SIGINT, int_timeout_s), (signal.SIGTERM, term_timeout_s), (signal.SIGKILL, kill_timeout_s))
-        pending = [self.children[n] for n in names]
         for signum, timeout in steps:
             pending = [c for c in pending if c.proc.poll() is None or group_members(c.pid)]
             if not pending:
@@ -200,13 +232,6 @@ class Supervisor:
                     child.stop_signal = signal.Signals(signum).name
                 self._signal_group(child, signum)
             pending = self._wait(pending, timeout)
-        for child in self.children.values():
-            try:
-                child.proc.wait(timeout=1.0)
-            except subprocess.TimeoutExpired:  # pragma: no cover (SIGKILL failed?)
-                pass
-            if not child.exit_reason:
-                child.exit_reason = describe_exit(child.proc.returncode, self.exit_codes)
 
     def leftovers(self) -> list[int]:
         """Live pids left in any child's process group (should be empty after stop_all)."""
