@@ -1,8 +1,16 @@
-"""Pieces shared by the 1 kHz control nodes (master controller, master device sim, slave): tick-period
-statistics, the in-memory trace ring buffer, the e-stop interface and the ``main()`` spin loop.
+"""Pieces shared by the 1 kHz control nodes (master controller, master device sim, slave): the common
+node setup (:class:`ControlNode`), the parse -> validate -> feed subscription callbacks
+(:func:`sample_callback`, :func:`energy_callback`), tick-period statistics, the in-memory trace ring
+buffer, the e-stop interface and the ``main()`` spin loop.
 
 Nothing here creates an executor or a context except :func:`run_node`, which is what each node module's
-``main()`` calls when the node runs alone in its own process.
+``main()`` calls when the node runs alone in its own process. The module imports no rclpy at import time
+(:class:`ControlNode` is a mixin placed before ``rclpy.node.Node`` in the node classes' bases).
+
+The callbacks are closures built once per subscription with everything they touch bound to locals
+(validator methods, the supervisor's ``feed``, the clock functions): per sample they cost what the
+hand-written methods cost (measured with timeit, docs/nodes.md), with no per-call allocation beyond the
+accepted value's array.
 """
 
 from __future__ import annotations
@@ -14,7 +22,10 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["LATE_THRESHOLD_S", "TickStats", "Trace", "EstopInterface", "Throttle", "raw_publish", "run_node"]
+__all__ = [
+    "LATE_THRESHOLD_S", "TickStats", "Trace", "EstopInterface", "Throttle", "raw_publish", "run_node",
+    "ControlNode", "sample_callback", "energy_callback",
+]
 
 # A tick is "late" when its period exceeds 1.5 ms (at the nominal 1 kHz: half a period late).
 LATE_THRESHOLD_S = 1.5e-3
@@ -47,6 +58,203 @@ class Throttle:
             return False
         self._last = now
         return True
+
+
+class ControlNode:
+    """Mixin of the 1 kHz nodes (``class MasterControllerNode(ControlNode, Node)``): the parameter snapshot
+    (``ParamSnapshot`` of ``specs`` built by ``build``, changes reported to ``self._on_params_changed``),
+    ``n_dof``/``rate_hz``/``dt``, the node clock (read as ``time.time`` without sim time), tick stats,
+    the rejected-sample log throttle, the optional trace (:attr:`TRACE_FIELDS`) and the validators
+    ``self._val`` (filled by the node). The subclass defines ``_on_params_changed`` and ``TRACE_FIELDS``."""
+
+    TRACE_FIELDS: tuple[str, ...] = ()
+
+    def __init__(self, node_name: str, specs: Any, build: Callable[..., Any], *, context: Any = None,
+                 parameter_overrides: list[Any] | None = None, cli_args: list[str] | None = None,
+                 **kwargs: Any) -> None:
+        super().__init__(  # rclpy.node.Node
+            node_name, context=context, parameter_overrides=parameter_overrides, cli_args=cli_args, **kwargs
+        )
+        from .ros_params import ParamSnapshot
+
+        self._params = ParamSnapshot(self, specs, build, self._on_params_changed)  # type: ignore[arg-type]
+        v = self._params.current.values
+        self.n_dof = int(v["n_dof"])
+        self.rate_hz = float(v["rate_hz"])
+        self.dt = 1.0 / self.rate_hz
+        self._val: dict[str, Any] = {}
+        self._ros_clock = self.get_clock()  # type: ignore[attr-defined]
+        # stamps and ages on the node clock; without sim time that is the system clock, read cheaply
+        self._system_time = not bool(self.get_parameter("use_sim_time").value)  # type: ignore[attr-defined]
+        self._stats = TickStats()
+        self._reject_throttle = Throttle(1.0)
+        self._trace: Trace | None = None
+
+    def _on_params_changed(self, old: Any, new: Any, changed: list[str]) -> None:  # pragma: no cover
+        raise NotImplementedError
+
+    def _now_ns(self) -> int:
+        return time.time_ns() if self._system_time else self._ros_clock.now().nanoseconds
+
+    def _now_s(self) -> float:
+        return self._now_ns() * 1e-9
+
+    def now_s_function(self) -> Callable[[], float]:
+        """The node clock in seconds as one cheap call (``time.time`` without sim time)."""
+        if self._system_time:
+            return time.time
+        clock = self._ros_clock
+        return lambda: clock.now().nanoseconds * 1e-9
+
+    def _reject_log(self, key: str) -> None:
+        if self._reject_throttle():  # at most one line a second (all inputs share it, as rclpy's throttle did)
+            val = self._val[key]
+            self.get_logger().warning(f"rejected {val.last_reason} (total {val.rejected})")  # type: ignore[attr-defined]
+
+    def _log_transition(self, tr: Any) -> None:
+        # one call site per severity (rclpy refuses a severity change at the same call site)
+        if tr.state == "active":
+            self.get_logger().info(f"state {tr.previous} -> {tr.state}: {tr.reason}")  # type: ignore[attr-defined]
+        else:
+            self.get_logger().warning(f"state {tr.previous} -> {tr.state}: {tr.reason}")  # type: ignore[attr-defined]
+
+    def _log_params_changed(self, new: Any, changed: list[str], extra: str = "") -> None:
+        self.get_logger().info("parameters changed, applied at the next tick: "  # type: ignore[attr-defined]
+                               + ", ".join(f"{k}={new.values[k]!r}" for k in changed) + extra)
+
+    def _steady_timer(self, callback: Callable[[], None]) -> Any:
+        from rclpy.clock import Clock, ClockType
+
+        return self.create_timer(self.dt, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))  # type: ignore[attr-defined]
+
+    @property
+    def rejected_samples(self) -> int:
+        return sum(v.rejected for v in self._val.values())
+
+    def enable_trace(self, max_samples: int) -> None:
+        """Record the per-tick series of :attr:`TRACE_FIELDS` (axis 0; ``t`` on the node clock [s]) into a
+        ring buffer of ``max_samples`` rows (the newest are kept)."""
+        self._trace = Trace(self.TRACE_FIELDS, max_samples)
+
+    def trace(self) -> dict[str, np.ndarray]:
+        return {} if self._trace is None else self._trace.as_dict()
+
+    def _rejection_stats(self) -> dict[str, Any]:
+        return {
+            "rejected_samples": self.rejected_samples,
+            "rejected_by_input": {k: dict(v.reasons) for k, v in self._val.items() if v.rejected},
+            "last_rejection": {k: v.last_reason for k, v in self._val.items() if v.last_reason},
+        }
+
+
+def sample_callback(node: Any, key: str, attr: str, parse: Callable[..., Any], *, stamped: bool = True,
+                    feed: bool = True) -> Callable[[bytes], None]:
+    """The raw-CDR subscription callback of one validated input of ``node`` (a :class:`ControlNode`):
+    parse (``parse(data, n_dof)``: ``(stamp, frame, values)`` if ``stamped``, else ``values``), a
+    malformed message rejected as ``malformed``, then ``node._val[key].check``; an accepted sample is
+    stored as a new array in ``node.<attr>`` and feeds the watchdog ``key`` of ``node.supervisor``
+    (steady clock); a rejected one is logged (throttled) and the last good value is held."""
+    from .msg_convert import MalformedMessage
+
+    val = node._val[key]
+    check, reject = val.check, val.reject
+    log = node._reject_log
+    n = node.n_dof
+    array = np.array
+    monotonic = time.monotonic
+    feed_fn = node.supervisor.feed if feed else None
+    if stamped:
+        now_s = node.now_s_function()
+
+        def on_stamped(data: bytes) -> None:
+            try:
+                stamp, frame, f = parse(data, n)
+            except MalformedMessage as exc:
+                reject("malformed", str(exc))
+                log(key)
+                return
+            if check(f, stamp_s=stamp, frame_id=frame, now_s=now_s()):
+                setattr(node, attr, array(f))
+                if feed_fn is not None:
+                    feed_fn(key, monotonic())
+            else:
+                log(key)
+
+        return on_stamped
+
+    def on_unstamped(data: bytes) -> None:
+        try:
+            v = parse(data, n)
+        except MalformedMessage as exc:
+            reject("malformed", str(exc))
+            log(key)
+            return
+        if check(v):
+            setattr(node, attr, array(v))
+            if feed_fn is not None:
+                feed_fn(key, monotonic())
+        else:
+            log(key)
+
+    return on_unstamped
+
+
+def energy_callback(node: Any, key: str, seq_window: Any, plausible: Callable[..., Any],
+                    accept: Callable[..., bool]) -> Callable[[bytes], None]:
+    """The raw-CDR callback of a ``PortEnergy`` stream (the other side's port energy, newest by ``seq``):
+
+    parse -> ``seq`` not newer than the last accepted (``seq_window.older``): dropped, counted in
+    ``node._out_of_order`` (reordered or duplicated, not a fault) -> ``node._val[key].check`` (values,
+    frame, stamp) -> negative cumulative energy: ``negative`` -> ``plausible(e_in, now_steady)`` (the
+    power bound; returns None when plausible, else the bound in W): ``implausible`` -> ``seq`` jump beyond
+    the plausible window (:class:`~lff_master.core.safety.SeqWindow`): ``seq`` -> ``accept(e_in, x)``
+    (the node's own checks and storage; False: it rejected the sample itself) -> seq taken, watchdog fed.
+    Every rejection after the stamp checks takes back the acceptance (``undo_accept``), so a rejected
+    packet never moves the stamp reference nor the seq."""
+    from .msg_convert import MalformedMessage, parse_port_energy
+
+    val = node._val[key]
+    check, reject = val.check, val.reject
+    log = node._reject_log
+    older, in_window, take = seq_window.older, seq_window.plausible, seq_window.accept
+    feed = node.supervisor.feed
+    monotonic = time.monotonic
+    now_s = node.now_s_function()
+
+    def on_energy(data: bytes) -> None:
+        try:
+            stamp, frame, seq, e_in, _e_out, x = parse_port_energy(data)
+        except MalformedMessage as exc:
+            reject("malformed", str(exc))
+            log(key)
+            return
+        if older(seq):  # newest sample wins by seq (reordered/duplicated: dropped, not a fault)
+            node._out_of_order += 1
+            return
+        if not check(e_in, stamp_s=stamp, frame_id=frame, now_s=now_s()):
+            log(key)
+            return
+        if min(e_in, default=0.0) < 0.0:
+            reject("negative", "negative cumulative energy", undo_accept=True)
+            log(key)
+            return
+        t = monotonic()
+        p_max = plausible(e_in, t)
+        if p_max is not None:
+            reject("implausible", f"energy grew faster than {p_max:g} W", undo_accept=True)
+            log(key)
+            return
+        if not in_window(seq, t):
+            reject("seq", f"seq jumped by {seq - seq_window.last_seq} in {(t - seq_window.last_s) * 1e3:.1f} ms "
+                          f"(at most {seq_window.max_jump(t):.0f} plausible)", undo_accept=True)
+            log(key)
+            return
+        if not accept(e_in, x):
+            return
+        take(seq, t)
+        feed(key, t)
+
+    return on_energy
 
 
 class TickStats:

@@ -30,26 +30,23 @@ from typing import Any
 import numpy as np
 from geometry_msgs.msg import Twist, WrenchStamped
 from rclpy._rclpy_pybind11 import RCLError
-from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
 from lff_channel.msg_convert import (
-    MalformedMessage,
     MasterStatePacker,
     PortEnergyPacker,
     TwistPacker,
     WrenchStampedPacker,
-    parse_port_energy,
     parse_twist,
     parse_wrench_stamped,
 )
-from lff_channel.node_support import EstopInterface, Throttle, TickStats, Trace, raw_publish, run_node
+from lff_channel.node_support import ControlNode, EstopInterface, energy_callback, raw_publish, run_node, sample_callback
 from lff_channel.qos import CONTROL_PUB_QOS, CONTROL_SUB_QOS, DIAGNOSTICS_QOS
 from lff_channel.ros_params import ParamSnapshot, Snapshot
 from lff_interfaces.msg import MasterState, PortEnergy
 
 from .core.controller import MasterController, MasterInputs, MasterParams
-from .core.safety import ACTIVE, InputValidator, SafetyParams, SafetySupervisor
+from .core.safety import InputValidator, SafetyParams, SafetySupervisor, SeqWindow
 from .params import MASTER_CONTROLLER_PARAMS, master_params_from_values, safety_params_from_values
 
 __all__ = ["MasterControllerNode", "MasterConfig", "build_master_config", "TRACE_FIELDS", "main"]
@@ -90,29 +87,17 @@ def build_master_config(v: Mapping[str, Any]) -> MasterConfig:
     return MasterConfig(master=master_params_from_values(v), safety=safety_params_from_values(v))
 
 
-class MasterControllerNode(Node):
+class MasterControllerNode(ControlNode, Node):
     """Master controller at ``rate_hz``; see the module docstring and docs/nodes.md."""
 
-    def __init__(
-        self,
-        *,
-        node_name: str = "master_controller",
-        context: Any = None,
-        parameter_overrides: list[Any] | None = None,
-        cli_args: list[str] | None = None,
-        **kwargs: Any,
-    ) -> None:
-        super().__init__(
-            node_name, context=context, parameter_overrides=parameter_overrides, cli_args=cli_args, **kwargs
-        )
-        self._params: ParamSnapshot[MasterConfig] = ParamSnapshot(
-            self, MASTER_CONTROLLER_PARAMS, build_master_config, self._on_params_changed
-        )
+    TRACE_FIELDS = TRACE_FIELDS
+
+    def __init__(self, *, node_name: str = "master_controller", **kwargs: Any) -> None:
+        super().__init__(node_name, MASTER_CONTROLLER_PARAMS, build_master_config, **kwargs)
+        self._params: ParamSnapshot[MasterConfig]
         v = self._params.current.values
         cfg = self._params.current.built
-        self.n_dof = n = int(v["n_dof"])
-        self.rate_hz = float(v["rate_hz"])
-        self.dt = 1.0 / self.rate_hz
+        n = self.n_dof
         self.controller = MasterController(n, self.dt)
         self._frame_id = str(v["frame_id"])
         self._command_frame = str(v["command_frame_id"])
@@ -131,25 +116,22 @@ class MasterControllerNode(Node):
         self._out_of_order = 0
         self._controller_errors = 0
 
-        # newest accepted samples (held between arrivals)
+        # newest accepted samples (held between arrivals; each accepted sample is a new array, so a new
+        # F/T sample is recognised by identity)
         zero = np.zeros(n)
         self._ft: np.ndarray = zero.copy()
-        self._ft_new = False
+        self._ft_used: np.ndarray | None = self._ft
         self._v_m = zero.copy()
         self._f_e = zero.copy()
         self._f_c = zero.copy()
         self._e_s = zero.copy()
-        self._e_seq = -1
+        self._e_seq = SeqWindow(self.rate_hz)
         self._zero = zero
         self._last_step = None
         self._t_tick = 0.0
-
-        self._ros_clock = self.get_clock()
-        # stamps and ages on the node clock; without sim time that is the system clock, read cheaply
-        self._system_time = not bool(self.get_parameter("use_sim_time").value)
-        self._stats = TickStats()
-        self._reject_throttle = Throttle(1.0)
-        self._trace: Trace | None = None
+        self._last_cmd: np.ndarray = zero   # the last force command published, and when (steady clock)
+        self._last_cmd_s: float | None = None
+        self._shutdown_fade: dict[str, Any] | None = None
 
         # publishers: everything at 1 kHz is serialised here (raw CDR bytes, msg_convert), MasterState too
         self._pub_cmd = self.create_publisher(WrenchStamped, TOPICS["command"], CONTROL_PUB_QOS)
@@ -167,6 +149,12 @@ class MasterControllerNode(Node):
 
         # subscriptions: raw CDR (parsed in msg_convert), one-argument callbacks (a (msg, info) callback
         # crashes the EventsExecutor)
+        self._on_ft = sample_callback(self, "ft", "_ft", parse_wrench_stamped)
+        self._on_twist = sample_callback(self, "twist", "_v_m", parse_twist, stamped=False)
+        self._on_slave_wrench = sample_callback(self, "slave_wrench", "_f_e", parse_wrench_stamped)
+        self._on_slave_coupling = sample_callback(self, "slave_coupling", "_f_c", parse_wrench_stamped)
+        self._on_slave_energy = energy_callback(self, "slave_energy", self._e_seq, self._energy_plausible,
+                                                self._accept_energy)
         for key, mtype, cb in (
             ("ft", WrenchStamped, self._on_ft),
             ("twist", Twist, self._on_twist),
@@ -177,7 +165,7 @@ class MasterControllerNode(Node):
             self.create_subscription(mtype, TOPICS[key], cb, CONTROL_SUB_QOS, raw=True)
         self.estop = EstopInterface(self, self.supervisor)
 
-        self._timer = self.create_timer(self.dt, self._tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._timer = self._steady_timer(self._tick)
         self.get_logger().info(
             f"master controller: {n} DoF at {self.rate_hz:g} Hz, schedule {cfg.master.schedule.kind}, "
             f"passivity {cfg.master.passivity.method}, C2 {cfg.master.c2:g}; expecting F/T in frame "
@@ -197,103 +185,21 @@ class MasterControllerNode(Node):
 
     def _on_params_changed(self, old: Snapshot[MasterConfig], new: Snapshot[MasterConfig], changed: list[str]) -> None:
         self._configure_validators(new.values, new.built)
-        text = ", ".join(f"{k}={new.values[k]!r}" for k in changed)
+        text = ""
         a, b = old.built.master, new.built.master
         if (a.schedule.kind, a.passivity.method) != (b.schedule.kind, b.passivity.method):
-            text += (f" (method {a.schedule.kind}/{a.passivity.method} -> {b.schedule.kind}/{b.passivity.method}"
-                     + ("; gain-port observers reset" if a.passivity.method != b.passivity.method else "") + ")")
-        self.get_logger().info(f"parameters changed, applied at the next tick: {text}")
+            text = (f" (method {a.schedule.kind}/{a.passivity.method} -> {b.schedule.kind}/{b.passivity.method}"
+                    + ("; gain-port observers reset" if a.passivity.method != b.passivity.method else "") + ")")
+        self._log_params_changed(new, changed, text)
 
-    # ------------------------------------------------------------------ inputs (tiny callbacks)
-    def _now_ns(self) -> int:
-        return time.time_ns() if self._system_time else self._ros_clock.now().nanoseconds
-
-    def _now_s(self) -> float:
-        return self._now_ns() * 1e-9
-
-    def _reject_log(self, key: str) -> None:
-        if self._reject_throttle():  # at most one line a second (all inputs share it, as rclpy's throttle did)
-            self.get_logger().warning(f"rejected {self._val[key].last_reason} (total {self._val[key].rejected})")
-
-    def _on_ft(self, data: bytes) -> None:
-        try:
-            stamp, frame, f = parse_wrench_stamped(data, self.n_dof)
-        except MalformedMessage as exc:
-            self._val["ft"].reject("malformed", str(exc))
-            self._reject_log("ft")
-            return
-        if self._val["ft"].check(f, stamp_s=stamp, frame_id=frame, now_s=self._now_s()):
-            self._ft = np.array(f)
-            self._ft_new = True
-            self.supervisor.feed("ft", time.monotonic())
-        else:
-            self._reject_log("ft")
-
-    def _on_twist(self, data: bytes) -> None:
-        try:
-            v = parse_twist(data, self.n_dof)
-        except MalformedMessage as exc:
-            self._val["twist"].reject("malformed", str(exc))
-            self._reject_log("twist")
-            return
-        if self._val["twist"].check(v):
-            self._v_m = np.array(v)
-            self.supervisor.feed("twist", time.monotonic())
-        else:
-            self._reject_log("twist")
-
-    def _on_slave_wrench(self, data: bytes) -> None:
-        try:
-            stamp, frame, f = parse_wrench_stamped(data, self.n_dof)
-        except MalformedMessage as exc:
-            self._val["slave_wrench"].reject("malformed", str(exc))
-            self._reject_log("slave_wrench")
-            return
-        if self._val["slave_wrench"].check(f, stamp_s=stamp, frame_id=frame, now_s=self._now_s()):
-            self._f_e = np.array(f)
-            self.supervisor.feed("slave_wrench", time.monotonic())
-        else:
-            self._reject_log("slave_wrench")
-
-    def _on_slave_coupling(self, data: bytes) -> None:
-        try:
-            stamp, frame, f = parse_wrench_stamped(data, self.n_dof)
-        except MalformedMessage as exc:
-            self._val["slave_coupling"].reject("malformed", str(exc))
-            self._reject_log("slave_coupling")
-            return
-        if self._val["slave_coupling"].check(f, stamp_s=stamp, frame_id=frame, now_s=self._now_s()):
-            self._f_c = np.array(f)
-            self.supervisor.feed("slave_coupling", time.monotonic())
-        else:
-            self._reject_log("slave_coupling")
-
-    def _on_slave_energy(self, data: bytes) -> None:
-        try:
-            stamp, frame, seq, e_in, _e_out, _x_s = parse_port_energy(data)
-        except MalformedMessage as exc:
-            self._val["slave_energy"].reject("malformed", str(exc))
-            self._reject_log("slave_energy")
-            return
-        if seq <= self._e_seq:  # newest sample wins by seq (reordered/duplicated: dropped, not a fault)
-            self._out_of_order += 1
-            return
-        val = self._val["slave_energy"]
-        if not val.check(e_in, stamp_s=stamp, frame_id=frame, now_s=self._now_s()):
-            self._reject_log("slave_energy")
-            return
-        if min(e_in) < 0.0:
-            val.reject("negative", "negative cumulative energy", undo_accept=True)
-            self._reject_log("slave_energy")
-            return
+    # ------------------------------------------------------------------ inputs (node_support callbacks)
+    def _energy_plausible(self, e_in: Any, _t: float) -> float | None:
         p_max = self.params.master.max_channel_power_W
-        if not self.controller.channel.plausible(e_in, self.controller.ticks * self.dt, p_max):
-            val.reject("implausible", f"energy grew faster than {p_max:g} W", undo_accept=True)
-            self._reject_log("slave_energy")
-            return
-        self._e_seq = seq
+        return None if self.controller.channel.plausible(e_in, self.controller.ticks * self.dt, p_max) else p_max
+
+    def _accept_energy(self, e_in: Any, _x: Any) -> bool:
         self._e_s = np.array(e_in)
-        self.supervisor.feed("slave_energy", time.monotonic())
+        return True
 
     # ------------------------------------------------------------------ control tick
     def _tick(self) -> None:
@@ -304,16 +210,12 @@ class MasterControllerNode(Node):
         now = time.monotonic()
         out = self.supervisor.update(now, cfg.safety)
         if out.transition is not None:
-            tr = out.transition
-            # one call site per severity (rclpy refuses a severity change at the same call site)
-            if tr.state == ACTIVE:
-                self.get_logger().info(f"state {tr.previous} -> {tr.state}: {tr.reason}")
-            else:
-                self.get_logger().warning(f"state {tr.previous} -> {tr.state}: {tr.reason}")
+            self._log_transition(out.transition)
         self._state_out = out
 
-        f_h_raw = self._ft if self._ft_new else None
-        self._ft_new = False
+        ft = self._ft
+        f_h_raw = ft if ft is not self._ft_used else None  # None: no new sample since the last tick
+        self._ft_used = ft
         # a silent twist stream must not keep integrating x_m with a held velocity
         twist_ok = not self.supervisor.watchdog("twist").expired(now, cfg.safety.input_timeout_s)
         v_m = self._v_m if twist_ok else self._zero
@@ -333,6 +235,7 @@ class MasterControllerNode(Node):
             if self.estop.trigger(f"controller error: {type(exc).__name__}: {exc}"):
                 self.get_logger().error(traceback.format_exc())
             self._publish_zero_command()
+            self._last_cmd, self._last_cmd_s = self._zero, now
             self._stats.end(t_begin)
             return
         self._last_step = step
@@ -342,6 +245,7 @@ class MasterControllerNode(Node):
             if self.context.ok():
                 raise
             return  # shutting down (SIGINT handler invalidated the context mid-tick)
+        self._last_cmd, self._last_cmd_s = step.force_command, now
         if self._trace is not None:
             self._trace.record(
                 self._t_tick, step.f_h[0], self._f_e[0], self._f_c[0], step.alpha[0], step.alpha_dot[0],
@@ -370,11 +274,72 @@ class MasterControllerNode(Node):
              self._f_e, step.f_m, step.force_command, step.x_m, step.v_m),
             step.pc_active, self.rejected_samples, out.reason))
 
-    # ------------------------------------------------------------------ public API
-    @property
-    def rejected_samples(self) -> int:
-        return sum(v.rejected for v in self._val.values())
+    # ------------------------------------------------------------------ clean shutdown
+    def fade_out_command(self) -> dict[str, Any]:
+        """Ramp the force command from the last one published to zero, then publish an exact zero: the
+        device is never left with a nonzero last command when this node stops (SIGINT/SIGTERM in its
+        runner, or :meth:`destroy_node`). The ramp is anchored at the last control tick: u(t) = u_last
+        (1 - (t - t_last) / safety.fade_time_s), published every tick period until that reaches 0, so the
+        zero comes at most ``fade_time_s`` (+ one period) after the last tick however long the executor
+        took to stop (a late stop only starts lower on the ramp, never above the last command). Blocks
+        for at most ``fade_time_s`` + 0.2 s (reliable readers acknowledging the zero); idempotent. Returns
+        what it did (also logged): u_last, the number of ramp commands, the time from the last tick to
+        the zero, and the zero command's stamp."""
+        if self._shutdown_fade is not None:
+            return self._shutdown_fade
+        t_fade = self.params.safety.fade_time_s
+        u0, t0 = self._last_cmd, self._last_cmd_s
+        info: dict[str, Any] = {"u_last_N": float(np.max(np.abs(u0), initial=0.0)), "fade_time_s": t_fade,
+                                "ramp_commands": 0, "published_zero": False}
+        self._shutdown_fade = info
+        if not self.context.ok():
+            info["skipped"] = "context already shut down"
+            return info
+        sleep, monotonic = time.sleep, time.monotonic
+        try:
+            if t0 is not None and info["u_last_N"] > 0.0:
+                next_s = monotonic()
+                while True:
+                    scale = 1.0 - (monotonic() - t0) / t_fade
+                    if scale <= 0.0:
+                        break
+                    ns = self._now_ns()
+                    self._send_cmd(self._pack_cmd.pack(*divmod(ns, 1_000_000_000), u0 * scale))
+                    info["ramp_commands"] += 1
+                    next_s += self.dt
+                    delay = next_s - monotonic()
+                    if delay > 0.0:
+                        sleep(delay)
+            ns = self._now_ns()
+            self._send_cmd(self._pack_cmd.pack(*divmod(ns, 1_000_000_000), self._zero))
+            info["published_zero"] = True
+            info["zero_stamp_s"] = ns * 1e-9
+            info["last_tick_stamp_s"] = self._t_tick
+            info["last_tick_to_zero_ms"] = (monotonic() - t0) * 1e3 if t0 is not None else 0.0
+            try:  # let reliable readers (a driver, the recorder) have the zero before the writer goes
+                from rclpy.duration import Duration
 
+                self._pub_cmd.wait_for_all_acked(Duration(seconds=0.2))
+            except Exception:  # noqa: BLE001  (best effort)
+                pass
+        except RCLError as exc:  # the context went away under us
+            info["error"] = str(exc)
+        self.get_logger().info(
+            f"shutdown: force command faded from {info['u_last_N']:.3f} N to 0 "
+            f"({info['ramp_commands']} ramp commands, zero {info.get('last_tick_to_zero_ms', math.nan):.1f} ms after "
+            f"the last tick, fade_time_s {t_fade * 1e3:.0f} ms); final zero "
+            + (f"published, stamp {info['zero_stamp_s']:.6f}, last tick stamp {info['last_tick_stamp_s']:.6f}"
+               if info["published_zero"] else f"NOT published: {info.get('error', '')}"))
+        return info
+
+    def destroy_node(self) -> None:
+        try:
+            self.fade_out_command()
+        except Exception:  # noqa: BLE001  (never keep the node from being destroyed)
+            self.get_logger().error(f"shutdown fade failed: {traceback.format_exc()}")
+        super().destroy_node()
+
+    # ------------------------------------------------------------------ public API
     @property
     def state(self) -> str:
         return self._state_out.state
@@ -383,21 +348,11 @@ class MasterControllerNode(Node):
     def params(self) -> MasterConfig:
         return self._params.current.built
 
-    def enable_trace(self, max_samples: int) -> None:
-        """Record the per-tick series of :data:`TRACE_FIELDS` (axis 0; ``t`` on the node clock [s]) into
-        a ring buffer of ``max_samples`` rows (the newest are kept)."""
-        self._trace = Trace(TRACE_FIELDS, max_samples)
-
-    def trace(self) -> dict[str, np.ndarray]:
-        return {} if self._trace is None else self._trace.as_dict()
-
     def stats(self) -> dict[str, Any]:
         out = self._state_out
         d = self._stats.as_dict()
+        d.update(self._rejection_stats())
         d.update(
-            rejected_samples=self.rejected_samples,
-            rejected_by_input={k: dict(v.reasons) for k, v in self._val.items() if v.rejected},
-            last_rejection={k: v.last_reason for k, v in self._val.items() if v.last_reason},
             accepted_samples={k: v.accepted for k, v in self._val.items()},
             out_of_order=self._out_of_order,
             controller_errors=self._controller_errors,

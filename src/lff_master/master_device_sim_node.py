@@ -26,7 +26,6 @@ from typing import Any
 import numpy as np
 from geometry_msgs.msg import Twist, WrenchStamped
 from rclpy._rclpy_pybind11 import RCLError
-from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from std_srvs.srv import Trigger
 
@@ -37,7 +36,7 @@ from lff_channel.msg_convert import (
     WrenchStampedPacker,
     parse_wrench_stamped,
 )
-from lff_channel.node_support import Throttle, TickStats, Trace, raw_publish, run_node
+from lff_channel.node_support import ControlNode, raw_publish, run_node
 from lff_channel.qos import CONTROL_PUB_QOS, CONTROL_SUB_QOS
 from lff_channel.ros_params import ParamSnapshot, Snapshot
 from lff_interfaces.msg import OperatorTarget
@@ -83,29 +82,17 @@ def phase_at(traj: Trajectory, t: float, bounds: list[tuple[float, float, str]] 
     return ("free", max(len(bounds) - 1, 0))
 
 
-class MasterDeviceSimNode(Node):
+class MasterDeviceSimNode(ControlNode, Node):
     """Simulated haptic device + operator + F/T sensor; see the module docstring and docs/nodes.md."""
 
-    def __init__(
-        self,
-        *,
-        node_name: str = "master_device_sim",
-        context: Any = None,
-        parameter_overrides: list[Any] | None = None,
-        cli_args: list[str] | None = None,
-        **kwargs: Any,
-    ) -> None:
-        super().__init__(
-            node_name, context=context, parameter_overrides=parameter_overrides, cli_args=cli_args, **kwargs
-        )
-        self._params: ParamSnapshot[DeviceSimConfig] = ParamSnapshot(
-            self, MASTER_DEVICE_SIM_PARAMS, build_device_sim_config, self._on_params_changed
-        )
+    TRACE_FIELDS = TRACE_FIELDS
+
+    def __init__(self, *, node_name: str = "master_device_sim", **kwargs: Any) -> None:
+        super().__init__(node_name, MASTER_DEVICE_SIM_PARAMS, build_device_sim_config, **kwargs)
+        self._params: ParamSnapshot[DeviceSimConfig]
         v = self._params.current.values
         cfg = self._params.current.built
-        self.n_dof = n = int(v["n_dof"])
-        self.rate_hz = float(v["rate_hz"])
-        self.dt = 1.0 / self.rate_hz
+        n = self.n_dof
         self.trajectory: Trajectory = trajectory_from_values(v)
         self._autostart = bool(v["trajectory.autostart"])
         self._start_delay_ticks = int(round(float(v["trajectory.start_delay"]) * self.rate_hz))
@@ -113,6 +100,7 @@ class MasterDeviceSimNode(Node):
 
         self._cmd_val = InputValidator("force_command", n, limit=cfg.command_max_abs,
                                        frame_id=str(v["command_frame_id"]))
+        self._val = {"command": self._cmd_val}
         self._u = np.zeros(n)
         self._u_zero = np.zeros(n)
         self._u_last_s: float | None = None
@@ -123,12 +111,6 @@ class MasterDeviceSimNode(Node):
         self._x_d, self._dx_d = self.trajectory.desired(0.0)
         self._t_traj = -math.inf
         self._last_f: np.ndarray = np.zeros(n)
-
-        self._ros_clock = self.get_clock()
-        self._system_time = not bool(self.get_parameter("use_sim_time").value)
-        self._stats = TickStats()
-        self._reject_throttle = Throttle(1.0)
-        self._trace: Trace | None = None
 
         self._pub_ft = self.create_publisher(WrenchStamped, TOPICS["ft"], CONTROL_PUB_QOS)
         self._pub_twist = self.create_publisher(Twist, TOPICS["twist"], CONTROL_PUB_QOS)
@@ -141,7 +123,7 @@ class MasterDeviceSimNode(Node):
         self._bounds = self.trajectory.segment_bounds()
         self.create_subscription(WrenchStamped, TOPICS["command"], self._on_command, CONTROL_SUB_QOS, raw=True)
         self.create_service(Trigger, "~/start", self._on_start)
-        self._timer = self.create_timer(self.dt, self._tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._timer = self._steady_timer(self._tick)
         self.get_logger().info(
             f"device sim: {n} DoF at {self.rate_hz:g} Hz, M {cfg.device.mass_kg:g} kg, B {cfg.device.damping_Ns_m:g} "
             f"N s/m; trajectory {self.trajectory.duration_s:.2f} s, "
@@ -152,8 +134,7 @@ class MasterDeviceSimNode(Node):
     # ------------------------------------------------------------------ parameters / services
     def _on_params_changed(self, old: Snapshot[DeviceSimConfig], new: Snapshot[DeviceSimConfig], changed: list[str]) -> None:
         self._cmd_val.configure(limit=new.built.command_max_abs)
-        self.get_logger().info("parameters changed, applied at the next tick: "
-                               + ", ".join(f"{k}={new.values[k]!r}" for k in changed))
+        self._log_params_changed(new, changed)
 
     def start(self) -> bool:
         """Start the trajectory now (after ``trajectory.start_delay``); False if already started."""
@@ -180,8 +161,8 @@ class MasterDeviceSimNode(Node):
             self._u_last_s = time.monotonic()
             if self._autostart and self._start_tick is None:
                 self.start()
-        elif self._reject_throttle():
-            self.get_logger().warning(f"rejected {self._cmd_val.last_reason} (total {self._cmd_val.rejected})")
+        else:
+            self._reject_log("command")
 
     # ------------------------------------------------------------------ tick
     def _tick(self) -> None:
@@ -249,14 +230,6 @@ class MasterDeviceSimNode(Node):
     @property
     def trajectory_time_s(self) -> float:
         return self._t_traj if self._t_traj >= 0.0 else 0.0
-
-    def enable_trace(self, max_samples: int) -> None:
-        """Record :data:`TRACE_FIELDS` per tick (axis 0; ``t`` on the node clock [s], ``t_traj`` the
-        trajectory time, NaN before the start) into a ring buffer of ``max_samples`` rows."""
-        self._trace = Trace(TRACE_FIELDS, max_samples)
-
-    def trace(self) -> dict[str, np.ndarray]:
-        return {} if self._trace is None else self._trace.as_dict()
 
     def stats(self) -> dict[str, Any]:
         d = self._stats.as_dict()

@@ -29,24 +29,14 @@ from typing import Any
 import numpy as np
 from geometry_msgs.msg import Twist, WrenchStamped
 from rclpy._rclpy_pybind11 import RCLError
-from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
-from lff_channel.msg_convert import (
-    MalformedMessage,
-    PortEnergyPacker,
-    SlaveStatePacker,
-    TwistPacker,
-    WrenchStampedPacker,
-    parse_port_energy,
-    parse_twist,
-    parse_wrench_stamped,
-)
-from lff_channel.node_support import EstopInterface, Throttle, TickStats, Trace, raw_publish, run_node
+from lff_channel.msg_convert import PortEnergyPacker, SlaveStatePacker, TwistPacker, WrenchStampedPacker, parse_twist, parse_wrench_stamped
+from lff_channel.node_support import ControlNode, EstopInterface, energy_callback, raw_publish, run_node, sample_callback
 from lff_channel.qos import CONTROL_PUB_QOS, CONTROL_SUB_QOS, DIAGNOSTICS_QOS
 from lff_channel.ros_params import ParamSnapshot, Snapshot
 from lff_interfaces.msg import PortEnergy, SlaveState
-from lff_master.core.safety import ACTIVE, InputValidator, SafetyParams, SafetySupervisor
+from lff_master.core.safety import InputValidator, SafetyParams, SafetySupervisor, SeqWindow
 
 from .core import SlaveController, SlaveControllerParams, VirtualSlave, VirtualSlaveParams, VirtualWallParams, wall_force
 from .params import SLAVE_PARAMS, slave_models_from_values, slave_safety_from_values
@@ -90,29 +80,17 @@ def build_slave_config(v: Mapping[str, Any]) -> SlaveConfig:
     return SlaveConfig(ctrl, plant, wall, slave_safety_from_values(v))
 
 
-class SlaveNode(Node):
+class SlaveNode(ControlNode, Node):
     """Slave controller (sim or hardware mode); see the module docstring and docs/nodes.md."""
 
-    def __init__(
-        self,
-        *,
-        node_name: str = "slave",
-        context: Any = None,
-        parameter_overrides: list[Any] | None = None,
-        cli_args: list[str] | None = None,
-        **kwargs: Any,
-    ) -> None:
-        super().__init__(
-            node_name, context=context, parameter_overrides=parameter_overrides, cli_args=cli_args, **kwargs
-        )
-        self._params: ParamSnapshot[SlaveConfig] = ParamSnapshot(
-            self, SLAVE_PARAMS, build_slave_config, self._on_params_changed
-        )
+    TRACE_FIELDS = TRACE_FIELDS
+
+    def __init__(self, *, node_name: str = "slave", **kwargs: Any) -> None:
+        super().__init__(node_name, SLAVE_PARAMS, build_slave_config, **kwargs)
+        self._params: ParamSnapshot[SlaveConfig]
         v = self._params.current.values
         cfg = self._params.current.built
-        self.n_dof = n = int(v["n_dof"])
-        self.rate_hz = float(v["rate_hz"])
-        self.dt = 1.0 / self.rate_hz
+        n = self.n_dof
         self.mode = str(v["mode"])
         self.hardware = self.mode == "hardware"
         self.controller = SlaveController(n)
@@ -137,19 +115,13 @@ class SlaveNode(Node):
         self._x_cmd = zero.copy()
         self._v_cmd = zero.copy()
         self._e_m = zero.copy()
-        self._e_seq = -1
+        self._e_seq = SeqWindow(self.rate_hz)
         self._robot_v = zero.copy()
         self._robot_f = zero.copy()
         self._x_hw = zero.copy()  # hardware: x_s integrated from the robot twist
         self._ticks = 0
         self._last: tuple[np.ndarray, ...] | None = None
         self._t_tick = 0.0
-
-        self._ros_clock = self.get_clock()
-        self._system_time = not bool(self.get_parameter("use_sim_time").value)
-        self._stats = TickStats()
-        self._reject_throttle = Throttle(1.0)
-        self._trace: Trace | None = None
 
         self._pub_twist = self.create_publisher(Twist, TOPICS["to_master_twist"], CONTROL_PUB_QOS)
         self._pub_wrench = self.create_publisher(WrenchStamped, TOPICS["to_master_wrench"], CONTROL_PUB_QOS)
@@ -166,6 +138,11 @@ class SlaveNode(Node):
 
         # raw CDR subscriptions (msg_convert parses them). The master's F_h (/lff/slave/from_master/wrench)
         # is not subscribed: the P-Fc slave does not use it (it is there for recorders and 4-channel use).
+        self._on_master_twist = sample_callback(self, "master_twist", "_v_cmd", parse_twist, stamped=False)
+        self._on_master_energy = energy_callback(self, "master_energy", self._e_seq, self._energy_plausible,
+                                                 self._accept_energy)
+        self._on_robot_twist = sample_callback(self, "robot_twist", "_robot_v", parse_twist, stamped=False)
+        self._on_robot_wrench = sample_callback(self, "robot_wrench", "_robot_f", parse_wrench_stamped)
         self.create_subscription(Twist, TOPICS["master_twist"], self._on_master_twist, CONTROL_SUB_QOS, raw=True)
         self.create_subscription(PortEnergy, TOPICS["master_energy"], self._on_master_energy, CONTROL_SUB_QOS,
                                  raw=True)
@@ -177,7 +154,7 @@ class SlaveNode(Node):
             self.create_subscription(WrenchStamped, TOPICS["robot_wrench"], self._on_robot_wrench, CONTROL_SUB_QOS,
                                      raw=True)
         self.estop = EstopInterface(self, self.supervisor)
-        self._timer = self.create_timer(self.dt, self._tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._timer = self._steady_timer(self._tick)
         hw = (f"; robot command on {self.resolve_topic_name(TOPICS['robot_command'])}, expecting the robot wrench "
               f"in frame {v['robot_wrench_frame_id']!r}") if self.hardware else (
             f"; virtual slave {cfg.plant.mass_kg:g} kg, wall {cfg.wall.stiffness_N_m:g} N/m at {cfg.wall.position_m:g} m")
@@ -199,90 +176,21 @@ class SlaveNode(Node):
 
     def _on_params_changed(self, old: Snapshot[SlaveConfig], new: Snapshot[SlaveConfig], changed: list[str]) -> None:
         self._configure_validators(new.values)
-        self.get_logger().info("parameters changed, applied at the next tick: "
-                               + ", ".join(f"{k}={new.values[k]!r}" for k in changed))
+        self._log_params_changed(new, changed)
 
-    # ------------------------------------------------------------------ inputs
-    def _now_ns(self) -> int:
-        return time.time_ns() if self._system_time else self._ros_clock.now().nanoseconds
-
-    def _now_s(self) -> float:
-        return self._now_ns() * 1e-9
-
-    def _reject_log(self, key: str) -> None:
-        if self._reject_throttle():  # at most one line a second (all inputs share it, as rclpy's throttle did)
-            self.get_logger().warning(f"rejected {self._val[key].last_reason} (total {self._val[key].rejected})")
-
-    def _on_master_twist(self, data: bytes) -> None:
-        try:
-            v = parse_twist(data, self.n_dof)
-        except MalformedMessage as exc:
-            self._val["master_twist"].reject("malformed", str(exc))
-            self._reject_log("master_twist")
-            return
-        if self._val["master_twist"].check(v):
-            self._v_cmd = np.array(v)
-            self.supervisor.feed("master_twist", time.monotonic())
-        else:
-            self._reject_log("master_twist")
-
-    def _on_master_energy(self, data: bytes) -> None:
-        try:
-            stamp, frame, seq, e_in, _e_out, x = parse_port_energy(data)
-        except MalformedMessage as exc:
-            self._val["master_energy"].reject("malformed", str(exc))
-            self._reject_log("master_energy")
-            return
-        if seq <= self._e_seq:  # newest sample wins by seq
-            self._out_of_order += 1
-            return
-        val = self._val["master_energy"]
-        if not val.check(e_in, stamp_s=stamp, frame_id=frame, now_s=self._now_s()):
-            self._reject_log("master_energy")
-            return
-        if min(e_in, default=0.0) < 0.0:
-            val.reject("negative", "negative cumulative energy", undo_accept=True)
-            self._reject_log("master_energy")
-            return
+    # ------------------------------------------------------------------ inputs (node_support callbacks)
+    def _energy_plausible(self, e_in: Any, t: float) -> float | None:
         p_max = self._params.current.built.controller.max_channel_power_W
-        if not self.controller.energy.plausible(e_in, time.monotonic(), p_max):
-            val.reject("implausible", f"energy grew faster than {p_max:g} W", undo_accept=True)
-            self._reject_log("master_energy")
-            return
+        return None if self.controller.energy.plausible(e_in, t, p_max) else p_max
+
+    def _accept_energy(self, e_in: Any, x: Any) -> bool:
         if not self._val["master_position"].check(x):
-            val.undo_accept()
+            self._val["master_energy"].undo_accept()
             self._reject_log("master_position")
-            return
-        self._e_seq = seq
+            return False
         self._e_m = np.array(e_in)
         self._x_cmd = np.array(x)
-        self.supervisor.feed("master_energy", time.monotonic())
-
-    def _on_robot_twist(self, data: bytes) -> None:
-        try:
-            v = parse_twist(data, self.n_dof)
-        except MalformedMessage as exc:
-            self._val["robot_twist"].reject("malformed", str(exc))
-            self._reject_log("robot_twist")
-            return
-        if self._val["robot_twist"].check(v):
-            self._robot_v = np.array(v)
-            self.supervisor.feed("robot_twist", time.monotonic())
-        else:
-            self._reject_log("robot_twist")
-
-    def _on_robot_wrench(self, data: bytes) -> None:
-        try:
-            stamp, frame, f = parse_wrench_stamped(data, self.n_dof)
-        except MalformedMessage as exc:
-            self._val["robot_wrench"].reject("malformed", str(exc))
-            self._reject_log("robot_wrench")
-            return
-        if self._val["robot_wrench"].check(f, stamp_s=stamp, frame_id=frame, now_s=self._now_s()):
-            self._robot_f = np.array(f)
-            self.supervisor.feed("robot_wrench", time.monotonic())
-        else:
-            self._reject_log("robot_wrench")
+        return True
 
     # ------------------------------------------------------------------ tick
     def _tick(self) -> None:
@@ -293,12 +201,7 @@ class SlaveNode(Node):
         now = time.monotonic()
         out = self.supervisor.update(now, cfg.safety)
         if out.transition is not None:
-            tr = out.transition
-            # one call site per severity (rclpy refuses a severity change at the same call site)
-            if tr.state == ACTIVE:
-                self.get_logger().info(f"state {tr.previous} -> {tr.state}: {tr.reason}")
-            else:
-                self.get_logger().warning(f"state {tr.previous} -> {tr.state}: {tr.reason}")
+            self._log_transition(out.transition)
         self._state_out = out
 
         self.controller.receive_master_energy(cfg.controller, self._e_m, now)
@@ -352,10 +255,6 @@ class SlaveNode(Node):
 
     # ------------------------------------------------------------------ public API
     @property
-    def rejected_samples(self) -> int:
-        return sum(v.rejected for v in self._val.values())
-
-    @property
     def state(self) -> str:
         return self._state_out.state
 
@@ -363,21 +262,12 @@ class SlaveNode(Node):
     def params(self) -> SlaveConfig:
         return self._params.current.built
 
-    def enable_trace(self, max_samples: int) -> None:
-        """Record :data:`TRACE_FIELDS` per tick (axis 0; ``t`` on the node clock [s]) into a ring buffer."""
-        self._trace = Trace(TRACE_FIELDS, max_samples)
-
-    def trace(self) -> dict[str, np.ndarray]:
-        return {} if self._trace is None else self._trace.as_dict()
-
     def stats(self) -> dict[str, Any]:
         out = self._state_out
         d = self._stats.as_dict()
         d.update(
             mode=self.mode,
-            rejected_samples=self.rejected_samples,
-            rejected_by_input={k: dict(v.reasons) for k, v in self._val.items() if v.rejected},
-            last_rejection={k: v.last_reason for k, v in self._val.items() if v.last_reason},
+            **self._rejection_stats(),
             out_of_order=self._out_of_order,
             state=out.state,
             fault_reason=out.reason,

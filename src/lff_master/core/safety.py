@@ -48,6 +48,9 @@ __all__ = [
     "Transition",
     "SafetyOutput",
     "SafetySupervisor",
+    "SeqWindow",
+    "SEQ_RATE_FACTOR",
+    "SEQ_SLACK_S",
     "STATES",
     "WAITING",
     "READY",
@@ -63,6 +66,13 @@ STATES: tuple[str, ...] = (WAITING, READY, ACTIVE, FAULT, ESTOP)
 
 # Upper bound of any fade-out the issue allows (a faded command must reach zero within 50 ms).
 MAX_FADE_TIME_S = 0.05
+
+
+# Plausible advance of a sender's packet counter (``PortEnergy.seq``, one per sender tick): at most
+# SEQ_RATE_FACTOR x this node's rate over the time since the last accepted packet plus SEQ_SLACK_S
+# (see SeqWindow).
+SEQ_RATE_FACTOR = 2.0
+SEQ_SLACK_S = 0.05
 
 
 class SafetyConfigError(ValueError):
@@ -192,6 +202,49 @@ class InputValidator:
         self._prev_stamp_s = prev_stamp
         self.accepted += 1
         return True
+
+
+class SeqWindow:
+    """The newest-by-``seq`` rule of one energy stream, with a plausibility bound on how far ``seq`` may
+    jump ahead.
+
+    The sender counts its ticks in ``seq``; the receiver keeps the newest packet and drops older ones
+    (reordered or duplicated: :meth:`older`, not a fault). Without a bound, one well-formed packet with a
+    bogus huge ``seq`` would become the newest for good and every later real packet would be dropped as
+    out of order (the link would look silent: fallback until restart). :meth:`plausible` accepts a jump
+    of at most ``factor x rate_hz x (elapsed + slack_s)`` ticks, ``elapsed`` the receiver's steady time
+    since the last accepted packet: a sender at up to ``factor`` times this node's rate, a silence of any
+    length (the jump grows with it), ``slack_s`` of timing noise (bursts after a delay spike arrive in
+    order, one tick apart). A rejected packet leaves the state alone, so a bogus ``seq`` that is still
+    inside the bound can hold back real packets for at most about ``factor x slack_s`` (0.1 s), once.
+
+    Call :meth:`older` first (cheap), then validate the values, then :meth:`plausible`, then
+    :meth:`accept`. Not handled: a sender that restarts its counter (its packets stay 'older' until the
+    receiver restarts; bringup stops the graph when a node dies).
+    """
+
+    __slots__ = ("last_seq", "last_s", "_per_s", "_slack")
+
+    def __init__(self, rate_hz: float, factor: float = SEQ_RATE_FACTOR, slack_s: float = SEQ_SLACK_S) -> None:
+        self.last_seq = -1
+        self.last_s = 0.0
+        self._per_s = factor * float(rate_hz)
+        self._slack = slack_s
+
+    def older(self, seq: int) -> bool:
+        """Not newer than the last accepted packet (drop it, count it as out of order)."""
+        return seq <= self.last_seq
+
+    def plausible(self, seq: int, now_s: float) -> bool:
+        """``seq`` (newer than the last accepted one) is within the bound; always True for the first."""
+        return self.last_seq < 0 or seq - self.last_seq <= (now_s - self.last_s + self._slack) * self._per_s
+
+    def max_jump(self, now_s: float) -> float:
+        return (now_s - self.last_s + self._slack) * self._per_s
+
+    def accept(self, seq: int, now_s: float) -> None:
+        self.last_seq = seq
+        self.last_s = now_s
 
 
 @dataclass
