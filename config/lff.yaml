@@ -103,6 +103,7 @@ slave:
       tdpa: true                             # Slave-side channel TDPA passivity controller on
       e0: 0.05                               # Initial energy budget of the slave-side PC [J]; 0..10
       force_limit: 200.0                     # Bound of the slave coupling force [N]; 0.001..10000
+      catchup_velocity: 0.05                 # The applied position reference follows x_cmd at most this much faster than |v_cmd| (a burst or a jump of x_cmd becomes a ramp; drift left by the PC is paid off at this rate) [m/s]; 0.001..100
     plant:
       mass: 2.0                              # Virtual slave mass (sim mode) [kg]; 0.001..1000
       damping: 0.0                           # Virtual slave viscous damping (sim mode) [N s/m]; 0..1000

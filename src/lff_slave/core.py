@@ -9,6 +9,17 @@ strict PC would deadlock from rest: no slave motion, no master input energy). Th
 to what the budget allows this tick, which is the same as moving the position reference toward the
 slave (an admittance-type PC): the slave drifts toward x_cmd only as far as the budget allows, so
 position drift is compensated inside the budget.
+
+The PC's reference shift is kept (issue 6): the controller holds an applied reference x_app that
+follows x_cmd by at most (|v_cmd| + ``catchup_velocity_m_s``) dt per tick, and a tick the PC limits moves
+x_app back to the reference equivalent to the force it allowed. Without that memory (the earlier
+implementation) the full K_p (x_cmd - x_s) came back every tick: with an error the budget cannot pay
+(a burst of delayed master packets at the end of a delay spike puts x_cmd tens of mm ahead) F_c
+switched between 0 (slave moving out: limited) and the full force (slave pushed back by the wall: not
+limited) at the control rate. With it, the force stays continuous, the drift x_cmd - x_app is paid off
+at the catch-up velocity only as the budget allows, and a jump of x_cmd (burst, link back after a gap)
+becomes a ramp. In normal streaming x_cmd advances by v_cmd dt per packet, so the bound does not act
+and the applied reference is x_cmd itself.
 """
 
 from __future__ import annotations
@@ -33,6 +44,9 @@ __all__ = [
 
 FloatArray = NDArray[np.float64]
 
+# the applied reference follows an increment of x_cmd of up to this many ticks of |v_cmd| at once
+FOLLOW_TICKS = 5.0
+
 
 class SlaveParamError(ValueError):
     """Slave parameters out of range."""
@@ -47,7 +61,8 @@ def _require(ok: bool, message: str) -> None:
 class SlaveControllerParams:
     """kp_N_m: position gain K_p [N/m]; kd_Ns_m: velocity gain K_d [N s/m]; tdpa: slave-side channel
     PC on; e0_J: initial energy budget [J]; force_limit_N: bound of |F_c| [N]; max_channel_power_W:
-    received master energy growing faster than this is rejected as bogus [W]."""
+    received master energy growing faster than this is rejected as bogus [W]; catchup_velocity_m_s:
+    the applied reference x_app moves toward x_cmd by at most (|v_cmd| + this) dt per tick [m/s]."""
 
     kp_N_m: float = 2500.0
     kd_Ns_m: float = 40.0
@@ -55,12 +70,15 @@ class SlaveControllerParams:
     e0_J: float = 0.05
     force_limit_N: float = 200.0
     max_channel_power_W: float = 1e4
+    catchup_velocity_m_s: float = 0.05
 
     def __post_init__(self) -> None:
         for name in ("kp_N_m", "kd_Ns_m", "e0_J"):
             value = getattr(self, name)
             _require(bool(np.isfinite(value)) and value >= 0.0, f"{name} must be finite and >= 0, got {value}")
         _require(self.force_limit_N > 0.0, f"force_limit_N must be > 0, got {self.force_limit_N}")
+        v = self.catchup_velocity_m_s
+        _require(bool(np.isfinite(v)) and v > 0.0, f"catchup_velocity_m_s must be finite and > 0, got {v}")
 
 
 @dataclass(frozen=True)
@@ -69,18 +87,24 @@ class SlaveStep:
     w_s: FloatArray  # slave-side observer E_in^M(received) + E0 - E_out^S [J]
     limited: NDArray[np.bool_]  # the PC reduced the force this tick
     x_ref: FloatArray  # position reference equivalent to the applied force [m]
+    x_app: FloatArray  # applied position reference kept for the next tick (rate-bounded, PC-shifted) [m]
 
 
 @dataclass
 class SlaveController:
     n_dof: int
     energy: PortEnergyCounter = field(init=False)
+    # applied position reference; None until the first step (which takes x_cmd as it is)
+    x_app: FloatArray | None = field(init=False, default=None)
+    _x_cmd_prev: FloatArray | None = field(init=False, default=None, repr=False)
 
     def __post_init__(self) -> None:
         self.energy = PortEnergyCounter(self.n_dof)
 
     def reset(self) -> None:
         self.energy.reset()
+        self.x_app = None
+        self._x_cmd_prev = None
 
     def receive_master_energy(self, params: SlaveControllerParams, e_in_master: FloatArray, now_s: float) -> None:
         """Take the master's E_in^M from a received packet (bogus growth beyond the power bound is ignored)."""
@@ -98,26 +122,57 @@ class SlaveController:
         fade: float = 1.0,
     ) -> SlaveStep:
         """One tick; ``fade`` (0..1, safety supervisor) scales the force before the PC and the energy
-        booking, so the port books the force that actually acts."""
+        booking, so the port books the force that actually acts.
+
+        The applied reference x_app moves toward ``x_cmd`` by at most (|v_cmd| + catch-up velocity) dt
+        (exactly ``x_cmd`` when that bound does not act); a tick the PC limits stores the reference
+        equivalent to the allowed (unfaded) force, so the shift persists instead of the full error
+        returning next tick."""
+        x_prev = self.x_app
+        budget = np.maximum(self.energy.observer() + params.e0_J, 0.0) if params.tdpa else None
+        if x_prev is None:
+            x_des = x_cmd
+        else:
+            # follow this tick's increment of x_cmd as far as v_cmd confirms it (up to FOLLOW_TICKS ticks of
+            # |v_cmd|: several packets delivered in one tick, a slave loop slower than the master's), then
+            # close the rest at the catch-up rate
+            inc = x_cmd - self._x_cmd_prev
+            a = np.abs(v_cmd) * (FOLLOW_TICKS * dt)
+            u = np.minimum(np.maximum(inc, -a), a)
+            gap = x_cmd - x_prev - u
+            c = params.catchup_velocity_m_s * dt
+            if budget is not None:
+                # drift is paid off only inside the budget: full rate with E0 or more left, none when empty
+                c = c * (np.minimum(budget, params.e0_J) / params.e0_J if params.e0_J > 0.0 else (budget > 0.0))
+            bound = np.abs(gap) > c
+            # x_cmd itself where the bound does not act (bit-identical to the unbounded reference)
+            x_des = np.where(bound, x_prev + u + np.clip(gap, -c, c), x_cmd) if True in bound.tolist() else x_cmd
+        self._x_cmd_prev = np.array(x_cmd, dtype=np.float64)
         damping = params.kd_Ns_m * (v_cmd - v_s)
-        f_c = params.kp_N_m * (x_cmd - x_s) + damping
+        f_c = params.kp_N_m * (x_des - x_s) + damping
         f_c = np.minimum(np.maximum(f_c, -params.force_limit_N), params.force_limit_N)
         if fade < 1.0:
             f_c = f_c * max(fade, 0.0)
-        if params.tdpa:
-            budget = np.maximum(self.energy.observer() + params.e0_J, 0.0)
+        x_app = x_des
+        if budget is not None:
             out_J = f_c * v_s * dt
             limited = out_J > budget
             if True in limited.tolist():  # (the where's are the same f_c when nothing is limited)
                 safe_v = np.where(limited, v_s, 1.0)  # limited implies v_s != 0
                 f_c = np.where(limited, budget / (safe_v * dt), f_c)
+                if params.kp_N_m > 0.0:
+                    # limited implies f_c != 0 before the PC, so fade > 0: the unfaded allowed force
+                    f_unfaded = f_c / fade if fade < 1.0 else f_c
+                    x_app = np.where(limited, x_s + (f_unfaded - damping) / params.kp_N_m, x_des)
         else:
             limited = np.zeros(self.n_dof, dtype=bool)
+        self.x_app = np.array(x_app, dtype=np.float64)
         # power into the channel at the slave port: -F_c V_s
         self.energy.account(-f_c * v_s, dt)
         kp = params.kp_N_m if params.kp_N_m > 0.0 else 1.0
         x_ref = x_s + (f_c - damping) / kp
-        return SlaveStep(f_c=f_c, w_s=self.energy.observer() + params.e0_J, limited=limited, x_ref=x_ref)
+        return SlaveStep(f_c=f_c, w_s=self.energy.observer() + params.e0_J, limited=limited, x_ref=x_ref,
+                         x_app=self.x_app)
 
 
 @dataclass(frozen=True)
