@@ -200,21 +200,23 @@ def sample_callback(node: Any, key: str, attr: str, parse: Callable[..., Any], *
 
 
 def energy_callback(node: Any, key: str, seq_window: Any, plausible: Callable[..., Any],
-                    accept: Callable[..., bool]) -> Callable[[bytes], None]:
+                    accept: Callable[..., None], *, position_key: str | None = None) -> Callable[[bytes], None]:
     """The raw-CDR callback of a ``PortEnergy`` stream (the other side's port energy, newest by ``seq``):
 
     parse -> ``seq`` not newer than the last accepted (``seq_window.older``): dropped, counted in
     ``node._out_of_order`` (reordered or duplicated, not a fault) -> ``node._val[key].check`` (values,
     frame, stamp) -> negative cumulative energy: ``negative`` -> ``plausible(e_in, now_steady)`` (the
-    power bound; returns None when plausible, else the bound in W): ``implausible`` -> ``seq`` jump beyond
-    the plausible window (:class:`~lff_master.core.safety.SeqWindow`): ``seq`` -> ``accept(e_in, x)``
-    (the node's own checks and storage; False: it rejected the sample itself) -> seq taken, watchdog fed.
-    Every rejection after the stamp checks takes back the acceptance (``undo_accept``), so a rejected
-    packet never moves the stamp reference nor the seq."""
+    power bound; returns None when plausible, else the bound in W): ``implausible`` -> with
+    ``position_key``, ``PortEnergy.position`` checked by ``node._val[position_key]`` (the slave's x_cmd)
+    -> ``seq`` jump beyond the plausible window (:class:`~lff_master.core.safety.SeqWindow`): ``seq``
+    (last, so a packet bad in its values is counted under them) -> ``accept(e_in, x)`` stores, seq taken,
+    watchdog fed. Every rejection after the stamp checks takes back the acceptance (``undo_accept``), so
+    a rejected packet never moves the stamp reference nor the seq."""
     from .msg_convert import MalformedMessage, parse_port_energy
 
     val = node._val[key]
-    check, reject = val.check, val.reject
+    check, reject, undo = val.check, val.reject, val.undo_accept
+    pos_check = node._val[position_key].check if position_key is not None else None
     log = node._reject_log
     older, in_window, take = seq_window.older, seq_window.plausible, seq_window.accept
     feed = node.supervisor.feed
@@ -244,13 +246,16 @@ def energy_callback(node: Any, key: str, seq_window: Any, plausible: Callable[..
             reject("implausible", f"energy grew faster than {p_max:g} W", undo_accept=True)
             log(key)
             return
+        if pos_check is not None and not pos_check(x):
+            undo()
+            log(position_key)
+            return
         if not in_window(seq, t):
             reject("seq", f"seq jumped by {seq - seq_window.last_seq} in {(t - seq_window.last_s) * 1e3:.1f} ms "
                           f"(at most {seq_window.max_jump(t):.0f} plausible)", undo_accept=True)
             log(key)
             return
-        if not accept(e_in, x):
-            return
+        accept(e_in, x)
         take(seq, t)
         feed(key, t)
 

@@ -197,9 +197,8 @@ class MasterControllerNode(ControlNode, Node):
         p_max = self.params.master.max_channel_power_W
         return None if self.controller.channel.plausible(e_in, self.controller.ticks * self.dt, p_max) else p_max
 
-    def _accept_energy(self, e_in: Any, _x: Any) -> bool:
+    def _accept_energy(self, e_in: Any, _x: Any) -> None:
         self._e_s = np.array(e_in)
-        return True
 
     # ------------------------------------------------------------------ control tick
     def _tick(self) -> None:

@@ -140,7 +140,7 @@ class SlaveNode(ControlNode, Node):
         # is not subscribed: the P-Fc slave does not use it (it is there for recorders and 4-channel use).
         self._on_master_twist = sample_callback(self, "master_twist", "_v_cmd", parse_twist, stamped=False)
         self._on_master_energy = energy_callback(self, "master_energy", self._e_seq, self._energy_plausible,
-                                                 self._accept_energy)
+                                                 self._accept_energy, position_key="master_position")
         self._on_robot_twist = sample_callback(self, "robot_twist", "_robot_v", parse_twist, stamped=False)
         self._on_robot_wrench = sample_callback(self, "robot_wrench", "_robot_f", parse_wrench_stamped)
         self.create_subscription(Twist, TOPICS["master_twist"], self._on_master_twist, CONTROL_SUB_QOS, raw=True)
@@ -183,14 +183,9 @@ class SlaveNode(ControlNode, Node):
         p_max = self._params.current.built.controller.max_channel_power_W
         return None if self.controller.energy.plausible(e_in, t, p_max) else p_max
 
-    def _accept_energy(self, e_in: Any, x: Any) -> bool:
-        if not self._val["master_position"].check(x):
-            self._val["master_energy"].undo_accept()
-            self._reject_log("master_position")
-            return False
+    def _accept_energy(self, e_in: Any, x: Any) -> None:
         self._e_m = np.array(e_in)
         self._x_cmd = np.array(x)
-        return True
 
     # ------------------------------------------------------------------ tick
     def _tick(self) -> None:
