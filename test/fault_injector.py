@@ -115,6 +115,8 @@ KINDS: dict[str, Kind] = {
         Kind("es_nan", T_FROM_SLAVE_ENERGY, "master_controller", "slave_energy", "non_finite", "E_in^S = NaN"),
         Kind("es_negative", T_FROM_SLAVE_ENERGY, "master_controller", "slave_energy", "negative", "E_in^S = -5 J"),
         Kind("es_huge", T_FROM_SLAVE_ENERGY, "master_controller", "slave_energy", "implausible", "E_in^S = 1e9 J"),
+        # well-formed (live energy, position and stamp) but seq 1e9 ahead: beyond the plausible jump
+        Kind("es_seq", T_FROM_SLAVE_ENERGY, "master_controller", "slave_energy", "seq", "seq 1e9 ahead, else valid"),
         # master data received by the slave (frame lff_master; safety.max_velocity 5 m/s, max_position 10 m)
         Kind("vcmd_nan", T_FROM_MASTER_TWIST, "slave", "master_twist", "non_finite", "v_cmd = NaN"),
         Kind("vcmd_huge", T_FROM_MASTER_TWIST, "slave", "master_twist", "limit", "v_cmd = 1e9 m/s"),
@@ -122,10 +124,12 @@ KINDS: dict[str, Kind] = {
         Kind("em_negative", T_FROM_MASTER_ENERGY, "slave", "master_energy", "negative", "E_in^M = -5 J"),
         Kind("em_huge", T_FROM_MASTER_ENERGY, "slave", "master_energy", "implausible", "E_in^M = 1e9 J"),
         Kind("xcmd_huge", T_FROM_MASTER_ENERGY, "slave", "master_position", "limit", "x_cmd = 1e9 m"),
+        Kind("em_seq", T_FROM_MASTER_ENERGY, "slave", "master_energy", "seq", "seq 1e9 ahead, else valid"),
     )
 }
 
 SEQ_AHEAD = 1000
+SEQ_BOGUS = 10**9  # the *_seq kinds: far beyond any plausible jump (lff_master.core.safety.SeqWindow)
 FUTURE_S = 0.3
 
 FT_KINDS = [k for k in KINDS if KINDS[k].input in ("ft", "twist")]
@@ -338,6 +342,8 @@ class FaultInjector:
             x_good = float(live["x"][0]) if live["x"] else 0.0
             # well ahead of the receiver, so it is checked and not dropped as out of order even when this
             # process runs late behind the (real-time) graph; a rejected packet does not move the receiver's seq
+            if name.endswith("_seq"):  # everything valid but the seq; stamped now (ahead of the delayed live stream)
+                return packer.pack(sec, nsec, int(live["seq"]) + SEQ_BOGUS, [e_good], [0.0], [x_good])
             seq = int(live["seq"]) + SEQ_AHEAD
             energy = {"nan": nan, "negative": -5.0, "huge": 1e9}[name.split("_", 1)[1]] if name != "xcmd_huge" else e_good
             x = 1e9 if name == "xcmd_huge" else x_good

@@ -213,6 +213,7 @@ def run(tmp_path: Path) -> Iterator:
         (["--method", "logistic/magic"], "passivity.method"),
         (["--only", "robot"], "--only"),
         (["--domain-id", "500"], "--domain-id"),
+        (["--fault-grace-s", "-1"], "--fault-grace-s"),
     ],
 )
 @pytest.mark.parametrize("layout", ["--compose", "--isolate"])
@@ -294,7 +295,8 @@ def test_compose_sim_whole_trajectory_matches_lockstep(run, tmp_path: Path) -> N
 @needs_nodes
 @pytest.mark.parametrize("layout", ["--compose", "--isolate", "--split"])
 def test_sigint_stops_everything(run, tmp_path: Path, layout: str) -> None:
-    b = run(layout, "--duration", "60")
+    logs = tmp_path / "node_logs"
+    b = run(layout, "--duration", "60", *([] if layout == "--compose" else ["--log-dir", str(logs)]))
     assert b.wait_line("running", 60.0), b.stderr[-4000:]
     b.snapshot()
     if layout != "--compose":
@@ -305,6 +307,9 @@ def test_sigint_stops_everything(run, tmp_path: Path, layout: str) -> None:
     assert rc == 0, b.stderr[-4000:]
     assert b.summary()["status"] == "stopped by SIGINT"
     assert "escalat" not in b.stderr, b.stderr[-3000:]  # SIGINT was enough for every node
+    if layout == "--isolate":  # the master stops first and leaves an exact zero as its last command
+        log = next(logs.glob("master_controller*.log")).read_text(errors="replace")
+        assert "final zero published" in log, log[-2000:]
     _assert_clean(b)
 
 
@@ -332,6 +337,11 @@ def test_isolate_kill9_one_node_stops_the_rest(run, tmp_path: Path, victim: str)
     assert f"node {victim}" in b.stderr and "SIGKILL" in b.stderr, b.stderr[-3000:]
     s = b.summary()
     assert s["status"] == "failed" and victim in s["failure"]
+    if victim == "master_controller":  # nothing to wait for: the device's own command watchdog applies
+        assert "fault_grace" not in s, s.get("fault_grace")
+    else:  # the master was kept running until its slave-data fallback, within --fault-grace-s
+        grace = s["fault_grace"]
+        assert grace["master_fell_back"] and grace["waited_s"] <= grace["grace_s"], grace
     _assert_clean(b)
 
 

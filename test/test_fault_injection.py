@@ -31,6 +31,7 @@ import functools
 import json
 import math
 import os
+import re
 import signal
 import time
 from collections import Counter
@@ -49,7 +50,7 @@ from rclpy.context import Context  # noqa: E402
 from rclpy.experimental import EventsExecutor  # noqa: E402
 
 from lff_interfaces.msg import MasterState, OperatorTarget, SlaveState  # noqa: E402
-from lff_master.core.safety import InputValidator  # noqa: E402
+from lff_master.core.safety import SEQ_RATE_FACTOR, SEQ_SLACK_S, InputValidator, SeqWindow  # noqa: E402
 
 pytestmark = pytest.mark.ros
 
@@ -282,6 +283,42 @@ def test_rejected_sample_does_not_move_the_stamp_reference() -> None:
 
 
 # ------------------------------------------------------------------------------------------ 1. malformed
+def test_bogus_seq_is_rejected_and_does_not_block_the_stream() -> None:
+    """ROS-free: a well-formed energy packet with a huge seq is outside the plausible window (SeqWindow) and
+    leaves the state alone: the live stream (seq + 1 per 1 ms tick) goes on being accepted. Jumps that
+    real streams make (loss, a silence of any length, a sender at twice the rate) are accepted."""
+    w = SeqWindow(1000.0)
+    assert not w.older(5) and w.plausible(5, 10.000)  # the first packet: any seq
+    w.accept(5, 10.000)
+    assert w.older(5) and w.older(4)                   # duplicate / reordered: dropped by the caller
+    assert not w.plausible(5 + 10**9, 10.001)          # the bogus packet: rejected, state unchanged
+    assert (w.last_seq, w.last_s) == (5, 10.000)
+    assert w.plausible(6, 10.001)                      # the live stream is not blocked
+    w.accept(6, 10.001)
+    assert w.plausible(6 + 12, 10.013)                 # 11 packets lost
+    assert w.plausible(6 + 5000, 15.001)               # 5 s of silence (a link outage): the jump grows with it
+    assert w.plausible(6 + 2 * 20, 10.021)             # a sender at twice this rate
+    assert not w.plausible(6 + 1000, 10.002)           # 1 s worth of ticks in 1 ms: implausible
+    bound = w.max_jump(10.002)
+    assert SEQ_SLACK_S * SEQ_RATE_FACTOR * 1000.0 <= bound <= 2 * (SEQ_SLACK_S + 0.001) * 1000.0 + 1e-9
+
+
+def test_bringup_stops_the_master_controller_first() -> None:
+    """ROS-free: bringup's isolate stop stages put the process hosting master_controller first (alone or
+    in a group), the device sim and the remote side next, the recorder last."""
+    from lff_bringup.bringup import STOP_STAGES
+    from lff_bringup.supervisor import Supervisor
+
+    sup = Supervisor(Path("/tmp"))
+    for name in ("lff_recorder", "channel+slave", "master_device_sim+master_controller", "other"):
+        sup.children[name] = type("C", (), {"name": name})()  # stage_of only reads the name
+    assert [[c.name for c in st] for st in sup.stage_of(STOP_STAGES)] == [
+        ["master_device_sim+master_controller"], ["channel+slave"], ["lff_recorder"], ["other"]]
+    sup.children = {n: type("C", (), {"name": n})() for n in ("slave", "channel", "master_controller", "master_device_sim")}
+    assert [[c.name for c in st] for st in sup.stage_of(STOP_STAGES)] == [
+        ["master_controller"], ["slave", "channel", "master_device_sim"]]
+
+
 def test_malformed_samples_are_rejected_and_never_reach_the_actuator(ros, bringups) -> None:
     ctx, ex = ros
     per_kind = 10  # per burst; two bursts: free motion, then pushing into the wall
@@ -373,6 +410,10 @@ def test_malformed_samples_are_rejected_and_never_reach_the_actuator(ros, bringu
     assert not mismatched, f"malformed samples not counted as rejected (or extra rejections): {mismatched}"
     assert set(other) <= {k for k in other if k.endswith(".old")}, f"unexpected rejections: {other}"
     assert ms["rejected"][-1] - baseline >= master_sent
+    # a bogus seq (es_seq, em_seq) must not have become the receiver's newest: then every later real packet
+    # would have been dropped as out of order (tens of thousands) and the link would look silent
+    ooo = REPORT["malformed"]["out_of_order"]
+    assert all((n or 0) < 100 for n in ooo.values()), ooo
 
 
 def test_rejected_energy_packet_does_not_block_the_live_stream(ros, bringups) -> None:
@@ -610,13 +651,20 @@ def test_killed_slave_process_master_fades_to_the_fallback(ros, bringups) -> Non
     assert np.mean(err < 1e-6) > 0.99, f"fallback is not pure damping: max deviation {err.max()} N"
 
 
-def test_killed_slave_in_one_isolated_bringup_stops_the_whole_graph(ros, bringups) -> None:
-    """One ``--isolate`` bringup: a node process killed with SIGKILL ends the run (exit 1 naming it) and
-    bringup stops every other node at once, faster than any watchdog: the master's command stream just
-    ends (finite, bounded, not faded), which leaves a real device to its driver's own command watchdog
-    (the device sim's ``command_timeout_s``). Measured here; the fallback itself is the split test above."""
+SHUTDOWN_FADE_RE = re.compile(
+    r"shutdown: force command faded from (?P<u0>[-0-9.e+]+) N to 0 \((?P<ramp>\d+) ramp commands, zero (?P<ms>[0-9.]+) ms "
+    r"after the last tick.*final zero published, stamp (?P<zero>[0-9.]+), last tick stamp (?P<last>[0-9.]+)")
+
+
+def test_killed_slave_in_one_isolated_bringup_leaves_a_faded_command(ros, bringups, tmp_path: Path) -> None:
+    """One ``--isolate`` bringup: the slave process killed with SIGKILL ends the run (exit 1 naming it), but
+    bringup keeps the master controller and the device sim running until the master has fallen back
+    (slave data silent -> alpha = F~_m = 0, at most ``--fault-grace-s``), then stops the master first:
+    on its way out it ramps its command from the last one to zero within ``safety.fade_time_s`` of its
+    last tick and publishes an exact zero, while the device sim still applies it; then the rest."""
     ctx, ex = ros
-    b = bringups("isolate_one", "--isolate", "--duration", "40", "--no-metrics", *RT)
+    logs = tmp_path / "node_logs"
+    b = bringups("isolate_one", "--isolate", "--duration", "40", "--no-metrics", "--log-dir", str(logs), *RT)
     rec = fi.Recorder(ctx, {fi.T_CMD: WrenchStamped, fi.T_MASTER_STATE: MasterState, fi.T_SLAVE_STATE: SlaveState,
                             fi.T_FROM_SLAVE_COUPLING: WrenchStamped, fi.T_TARGET: OperatorTarget})
     ex.add_node(rec.node)
@@ -625,28 +673,61 @@ def test_killed_slave_in_one_isolated_bringup_stops_the_whole_graph(ros, bringup
         assert fi.spin_until(ex, lambda: rec.count(fi.T_TARGET) > 2500 and _moving(rec), 30.0)
         pid = b.child_pid("slave")
         master_pid = b.child_pid("master_controller")
+        device_pid = b.child_pid("master_device_sim")
         t_kill = time.time()
         os.kill(pid, signal.SIGKILL)
         assert fi.spin_until(ex, lambda: not fi._alive(master_pid), 30.0, 0.005)
         t_master_gone = time.time()
+        device_alive_then = fi._alive(device_pid)
         rc = b.wait(30.0)
         fi.drain(ex, rec)
     finally:
         rec.node.destroy_node()
     assert rc == 1 and "node slave" in b.stderr and "SIGKILL" in b.stderr, b.stderr[-2000:]
-    assert "slave" in (b.summary().get("failure") or "")
+    summary = b.summary()
+    assert "slave" in (summary.get("failure") or "")
+    assert not summary.get("escalations"), summary.get("escalations")
     outputs = _check_outputs(rec, "isolate, slave killed")
     _rx, cst, cu = rec.wrench_series(fi.T_CMD)
     ms = _master_states(rec)
+    master_log = (logs / "master_controller.log").read_text(errors="replace")
+    m = SHUTDOWN_FADE_RE.search(master_log)
+    assert m, f"no shutdown-fade line in the master's log:\n{master_log[-2000:]}"
+    u_last, ramp, fade_ms = float(m["u0"]), int(m["ramp"]), float(m["ms"])
+    zero_stamp, last_tick = float(m["zero"]), float(m["last"])
+    # the commands after the master's last control tick: the ramp, then the zero (on the recorded stamps)
+    tail = cst > last_tick + 1e-7
+    ramp_u = np.abs(cu[tail])
+    grace = summary.get("fault_grace") or {}
+    after = ms["t"] > t_kill
+    fallback = after & (ms["alpha"] == 0.0) & (ms["f_m"] == 0.0) & (ms["state"] != "active")
     row = {"master_process_gone_after_kill_ms": (t_master_gone - t_kill) * 1e3,
-           "last_command_after_kill_ms": (cst[-1] - t_kill) * 1e3, "last_command_N": float(cu[-1]),
-           "last_state": str(ms["state"][-1]), "fallback_reached": bool(np.any(ms["alpha"][ms["t"] > t_kill] == 0.0)),
-           "outputs": outputs}
+           "device_sim_alive_when_master_gone": device_alive_then,
+           "fallback_reached": bool(fallback.any()),
+           "fallback_after_kill_ms": float((ms["t"][fallback][0] - t_kill) * 1e3) if fallback.any() else None,
+           "bringup_grace": grace,
+           "shutdown_fade_from_N": u_last, "shutdown_ramp_commands": ramp,
+           "shutdown_last_tick_to_zero_ms": fade_ms,
+           "zero_stamp_after_kill_ms": (zero_stamp - t_kill) * 1e3,
+           "zero_stamp_minus_last_tick_ms": (zero_stamp - last_tick) * 1e3,
+           "ramp_commands_recorded": int(tail.sum()),
+           "last_command_N": float(cu[-1]), "last_command_stamp_after_kill_ms": (cst[-1] - t_kill) * 1e3,
+           "last_state": str(ms["state"][-1]), "outputs": outputs}
     REPORT["slave_killed_one_bringup"] = row
-    # (what this process received last is only a lower bound: samples in flight die with their writer)
-    _say(f"one isolated bringup, slave SIGKILL: bringup exits 1 naming it; the master process is gone "
-         f"{row['master_process_gone_after_kill_ms']:.0f} ms after the kill; last command received "
-         f"{row['last_command_N']:+.2f} N, state {row['last_state']}, fallback reached: {row['fallback_reached']}")
+    _say(f"one isolated bringup, slave SIGKILL: exit 1 naming it; master fell back "
+         f"{row['fallback_after_kill_ms']} ms after the kill (bringup waited {grace.get('waited_s', math.nan) * 1e3:.0f} ms: "
+         f"{grace.get('master')}); master gone {row['master_process_gone_after_kill_ms']:.0f} ms after the kill, "
+         f"device sim still running then: {device_alive_then}; shutdown ramp from {u_last:.3f} N, {ramp} commands, "
+         f"zero {fade_ms:.1f} ms after the last tick (stamps: {row['zero_stamp_minus_last_tick_ms']:.1f} ms); "
+         f"last command received {row['last_command_N']:+.3g} N")
+    assert row["fallback_reached"], "the master never completed its fallback before it was stopped"
+    assert grace.get("master_fell_back"), grace
+    assert device_alive_then, "the device sim was stopped before the master controller"
+    assert cu[-1] == 0.0 and abs(cst[-1] - zero_stamp) < 1e-6, (cu[-5:], cst[-1], zero_stamp)
+    assert fade_ms <= FADE_TIME_S * 1e3 + 2.0, row
+    assert (zero_stamp - last_tick) * 1e3 <= FADE_TIME_S * 1e3 + 2.0, row
+    assert ramp_u.size >= 1 and ramp_u[-1] == 0.0
+    assert np.all(ramp_u <= u_last + 1e-3) and np.all(np.diff(ramp_u) <= 1e-9), ramp_u  # monotone, never above u_last
     assert row["master_process_gone_after_kill_ms"] < 10000.0
 
 
