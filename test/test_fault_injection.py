@@ -2,7 +2,8 @@
 faults injected from this process (or by the device-sim double ``fault_injector.FaultyDeviceSim``), the
 graph's outputs recorded here and checked:
 
-1. malformed samples (NaN, +-Inf, huge, old / future / backwards stamps, wrong frame, truncated CDR) on the
+1. malformed samples (NaN, +-Inf, huge, old / future / backwards stamps, wrong frame, truncated CDR, an
+   energy ``seq`` far beyond any plausible jump) on the
    master's device inputs, on the slave data the master receives and on the master data the slave
    receives, interleaved with the real traffic, in free motion and in wall contact: each one is rejected
    and counted under its reason (none is left that could reach the actuator), every force command is
@@ -13,12 +14,14 @@ graph's outputs recorded here and checked:
    samples arrive;
 3. the slave process killed with SIGKILL (``--isolate`` on the slave side, the master side in another
    bringup): the master detects the silence after ``slave_timeout_s``, fades F_e/F_c and alpha out within
-   ``fade_time_s`` and renders pure damping (the fallback);
+   ``fade_time_s`` and renders pure damping (the fallback); in one ``--isolate`` bringup, bringup keeps the
+   master and the device sim running until that fallback, then stops the master first, which ramps its
+   command to an exact zero within ``fade_time_s`` of its last tick;
 4. the channel with 200 ms delay spikes (0.3 s every 2 s) and 10 % loss in both directions, whole
-   trajectory with wall contact, against the nominal channel: commands finite and limited, W_S >= 0. What
-   the graph does not meet yet ends the test as xfail with the numbers, not hidden: W_M < 0 where the
-   master's channel PC saturates at ``bilateral.beta_max`` (also in nominal runs, as test_multihost
-   reports), and the spike run is not stable (each spike ends in a burst: x_cmd steps at the slave).
+   trajectory with wall contact, against the nominal channel: commands finite and limited, W_S >= 0,
+   stable (the burst at the end of each forward spike is ramped by the slave's applied reference). W_M < 0
+   where the master's channel PC saturates at ``bilateral.beta_max`` ends the test as xfail with the
+   numbers, not hidden (as test_multihost reports).
 
 Every wait is bounded, every test checks with a /proc scan that no process of its run is left. The
 measured numbers are printed (``pytest -s``) and written to results/safety/fault_injection.json; the
@@ -712,14 +715,15 @@ def test_killed_slave_in_one_isolated_bringup_leaves_a_faded_command(ros, bringu
            "zero_stamp_minus_last_tick_ms": (zero_stamp - last_tick) * 1e3,
            "ramp_commands_recorded": int(tail.sum()),
            "last_command_N": float(cu[-1]), "last_command_stamp_after_kill_ms": (cst[-1] - t_kill) * 1e3,
-           "last_state": str(ms["state"][-1]), "outputs": outputs}
+           "last_state": str(ms["state"][-1]), "outputs": outputs,
+           "zero_acknowledged": "acknowledged by every reliable reader: True" in master_log}
     REPORT["slave_killed_one_bringup"] = row
     _say(f"one isolated bringup, slave SIGKILL: exit 1 naming it; master fell back "
          f"{row['fallback_after_kill_ms']} ms after the kill (bringup waited {grace.get('waited_s', math.nan) * 1e3:.0f} ms: "
          f"{grace.get('master')}); master gone {row['master_process_gone_after_kill_ms']:.0f} ms after the kill, "
          f"device sim still running then: {device_alive_then}; shutdown ramp from {u_last:.3f} N, {ramp} commands, "
          f"zero {fade_ms:.1f} ms after the last tick (stamps: {row['zero_stamp_minus_last_tick_ms']:.1f} ms); "
-         f"last command received {row['last_command_N']:+.3g} N")
+         f"last command received {row['last_command_N']:+.3g} N (acknowledged: {row['zero_acknowledged']})")
     assert row["fallback_reached"], "the master never completed its fallback before it was stopped"
     assert grace.get("master_fell_back"), grace
     assert device_alive_then, "the device sim was stopped before the master controller"
@@ -778,13 +782,18 @@ def test_channel_spikes_and_loss_whole_trajectory(ros, bringups, case: str) -> N
         "master_rate_hz": s["nodes"]["master_controller"].get("rate_hz"),
         "outputs": outputs,
     }
+    # the applied reference (SlaveState.x_ref, = x_app while the PC does not limit): the received x_cmd
+    # still jumps at the end of each forward spike (the FIFO burst), the reference the slave follows ramps
+    x_ref = np.array([m.x_ref[0] for m in rec.messages(fi.T_SLAVE_STATE, SlaveState)])
+    row["slave_x_ref_step_max_m"] = float(np.max(np.abs(np.diff(x_ref)), initial=0.0)) if x_ref.size > 1 else math.nan
     REPORT.setdefault("channel", {})[case] = row
     _say(f"{case}: RMSE free {row['rmse_free_N']:.3f} N, contact {row['rmse_contact_N']:.3f} N, stable {row['stable']}, "
          f"peak F_e {row['peak_fe_N']:.1f} N, onsets {row['contact_onsets']}/{row['contact_episodes']} episodes, "
          f"F_c hf rms {row['hf_coupling_force_rms_N']:.2f} N, gain-port violation {row['passivity_violation_J']:.2e} J")
     _say(f"  |u| peak {outputs['force_command_peak_N']:.2f} N over {outputs['force_commands']} commands; "
          f"{_w_m_note(outputs)}; W_S min {outputs['w_s_min_J']:.3g} J; slave F_c peak {outputs['slave_f_c_peak_N']:.1f} N, "
-         f"largest x_cmd step {1e3 * outputs['slave_x_cmd_step_max_m']:.1f} mm; not active "
+         f"largest x_cmd step {1e3 * outputs['slave_x_cmd_step_max_m']:.1f} mm (applied reference "
+         f"{1e3 * row['slave_x_ref_step_max_m']:.1f} mm); not active "
          f"{100 * outputs['not_active_fraction']:.1f} % of ticks {dict(reasons)}")
     _say(f"  channel {row['channel']}")
     nominal = REPORT.get("channel", {}).get("nominal")
@@ -798,16 +807,15 @@ def test_channel_spikes_and_loss_whole_trajectory(ros, bringups, case: str) -> N
         fwd, bwd = row["channel"]["forward"], row["channel"]["backward"]
         assert fwd["dropped"] and bwd["dropped"], row["channel"]  # the loss model acted
         assert (fwd["measured_delay_max_ms"] or 0) > 150.0, row["channel"]  # and the spikes
-    else:
-        assert row["stable"], row
-    # what the issue asks and the graph does not do yet (reported, not hidden: xfail with the numbers)
+    # stable with the spikes too (was 0 of 5 before the slave's applied reference kept the PC's shift: the
+    # burst at each spike's end left an error the budget could not pay and F_c chattered 0 <-> full K_p)
+    assert row["stable"], (f"{case}: unstable: F_c high-frequency rms {row['hf_coupling_force_rms_N']:.2f} N (bound 2 N), "
+                           f"F_c peak {outputs['slave_f_c_peak_N']:.0f} N, largest applied-reference step "
+                           f"{1e3 * row['slave_x_ref_step_max_m']:.1f} mm")
+    # reported, not hidden: W_M < 0 only where the master's channel PC is at beta_max (_check_outputs)
     known = []
     if outputs["w_m"]["ticks_below"]:
         known.append(f"W_M < 0: {_w_m_note(outputs)}")
-    if not row["stable"]:
-        known.append(f"unstable: F_c high-frequency rms {row['hf_coupling_force_rms_N']:.1f} N (bound 2 N), F_c peak "
-                     f"{outputs['slave_f_c_peak_N']:.0f} N; each forward spike ends in a burst whose newest x_cmd is up "
-                     f"to {1e3 * outputs['slave_x_cmd_step_max_m']:.0f} mm ahead: a K_p step at the slave")
     row["known_defects"] = known
     if known:
         pytest.xfail(f"{case}: " + "; ".join(known))

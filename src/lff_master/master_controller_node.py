@@ -51,6 +51,10 @@ from .params import MASTER_CONTROLLER_PARAMS, master_params_from_values, safety_
 
 __all__ = ["MasterControllerNode", "MasterConfig", "build_master_config", "TRACE_FIELDS", "main"]
 
+# clean shutdown: how long the node waits for reliable readers of the force command to acknowledge the
+# ramp and the final zero (returns as soon as they have; best-effort readers, the control path, never wait)
+ACK_WAIT_S = 1.0
+
 TOPICS = {
     "ft": "/lff/master/ft_wrench",
     "twist": "/lff/master/device_twist",
@@ -281,7 +285,7 @@ class MasterControllerNode(ControlNode, Node):
         (1 - (t - t_last) / safety.fade_time_s), published every tick period until that reaches 0, so the
         zero comes at most ``fade_time_s`` (+ one period) after the last tick however long the executor
         took to stop (a late stop only starts lower on the ramp, never above the last command). Blocks
-        for at most ``fade_time_s`` + 0.2 s (reliable readers acknowledging the zero); idempotent. Returns
+        for at most ``fade_time_s`` + ``ACK_WAIT_S`` (reliable readers acknowledging the zero); idempotent. Returns
         what it did (also logged): u_last, the number of ramp commands, the time from the last tick to
         the zero, and the zero command's stamp."""
         if self._shutdown_fade is not None:
@@ -315,19 +319,21 @@ class MasterControllerNode(ControlNode, Node):
             info["zero_stamp_s"] = ns * 1e-9
             info["last_tick_stamp_s"] = self._t_tick
             info["last_tick_to_zero_ms"] = (monotonic() - t0) * 1e3 if t0 is not None else 0.0
-            try:  # let reliable readers (a driver, the recorder) have the zero before the writer goes
+            try:  # let reliable readers (a recorder) have the ramp and the zero before the writer goes: samples
+                # in flight die with their writer (a reader 0.4 s behind lost the whole ramp with a 0.2 s bound)
                 from rclpy.duration import Duration
 
-                self._pub_cmd.wait_for_all_acked(Duration(seconds=0.2))
+                info["acked"] = bool(self._pub_cmd.wait_for_all_acked(Duration(seconds=ACK_WAIT_S)))
             except Exception:  # noqa: BLE001  (best effort)
-                pass
+                info["acked"] = None
         except RCLError as exc:  # the context went away under us
             info["error"] = str(exc)
         self.get_logger().info(
             f"shutdown: force command faded from {info['u_last_N']:.3f} N to 0 "
             f"({info['ramp_commands']} ramp commands, zero {info.get('last_tick_to_zero_ms', math.nan):.1f} ms after "
             f"the last tick, fade_time_s {t_fade * 1e3:.0f} ms); final zero "
-            + (f"published, stamp {info['zero_stamp_s']:.6f}, last tick stamp {info['last_tick_stamp_s']:.6f}"
+            + (f"published, stamp {info['zero_stamp_s']:.6f}, last tick stamp {info['last_tick_stamp_s']:.6f}, "
+               f"acknowledged by every reliable reader: {info.get('acked')}"
                if info["published_zero"] else f"NOT published: {info.get('error', '')}"))
         return info
 
