@@ -454,6 +454,8 @@ def live_metrics(values: Mapping[str, Mapping[str, Any]], master: Mapping[str, A
         td = np.asarray(device["t"], dtype=float)
         do = np.argsort(td, kind="stable")
         if "x_m" in device:
+            # the master's x_m is integrated from V_m (sent as x_cmd); the device's is its true position
+            s["x_cmd"] = s["x_m"]
             s["x_m"] = _interp(td[do], np.asarray(device["x_m"], dtype=float)[do], t)
         if "phase_contact" in device:
             idx = np.clip(np.searchsorted(td[do], t), 0, td.size - 1)
@@ -464,11 +466,15 @@ def live_metrics(values: Mapping[str, Mapping[str, Any]], master: Mapping[str, A
         keep &= (t >= window[0]) & (t < window[1])
         s["t"] = t - window[0]
     s = {k: np.asarray(v)[keep] for k, v in s.items()}
+    x_cmd = s.pop("x_cmd", None)
     vals = {k: dict(v) for k, v in values.items()}
     vals.setdefault("master_controller", {})["passivity.method"] = method
     result = SimResult(values=vals, series=s)
     metrics = compute_run_metrics(result)
     metrics["samples"] = int(s["t"].size)
+    if x_cmd is not None and x_cmd.size:
+        # drift of x_cmd from the device over the run (missed ticks not integrated would grow it)
+        metrics["x_cmd_drift_mm"] = float(1e3 * np.max(np.abs(x_cmd - s["x_m"])))
     return metrics
 
 
@@ -558,7 +564,8 @@ def print_summary(summary: Mapping[str, Any], stream: Any = sys.stdout) -> None:
     if "rmse_free_N" in m:
         w(f"  RMSE(F_e - F_h): free {m['rmse_free_N']:.3f} N, contact {m['rmse_contact_N']:.3f} N; "
           f"peak F_e {m['peak_fe_N']:.2f} N, stable {m['stable']}, contact episodes {m['contact_episodes']}, "
-          f"passivity violation {m['passivity_violation_J']:.4f} J\n")
+          f"passivity violation {m['passivity_violation_J']:.4f} J"
+          + (f", x_cmd drift {m['x_cmd_drift_mm']:.2f} mm" if m.get("x_cmd_drift_mm") is not None else "") + "\n")
     if summary.get("failure"):
         w(f"  FAILED: {summary['failure']}\n")
 

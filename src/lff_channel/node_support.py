@@ -22,6 +22,8 @@ from typing import Any
 
 import numpy as np
 
+from .tick_clock import TickClock
+
 __all__ = [
     "LATE_THRESHOLD_S", "TickStats", "Trace", "EstopInterface", "Throttle", "raw_publish", "run_node",
     "ControlNode", "sample_callback", "energy_callback",
@@ -86,7 +88,8 @@ class ControlNode:
         self._ros_clock = self.get_clock()  # type: ignore[attr-defined]
         # stamps and ages on the node clock; without sim time that is the system clock, read cheaply
         self._system_time = not bool(self.get_parameter("use_sim_time").value)  # type: ignore[attr-defined]
-        self._stats = TickStats()
+        # elapsed periods per tick: a call after skipped timer periods integrates the time that passed
+        self._stats = TickStats(clock=TickClock(self.dt))
         self._reject_throttle = Throttle(1.0)
         self._trace: Trace | None = None
 
@@ -263,9 +266,13 @@ def energy_callback(node: Any, key: str, seq_window: Any, plausible: Callable[..
 
 
 class TickStats:
-    """Tick periods (``time.perf_counter``) and compute times of one timer callback."""
+    """Tick periods (``time.perf_counter``) and compute times of one timer callback. With a
+    :class:`~lff_channel.tick_clock.TickClock`, ``begin()`` also sets :attr:`elapsed`: the nominal
+    periods this tick stands for (1, or k after k - 1 periods the timer skipped)."""
 
-    def __init__(self, window: int = _WINDOW) -> None:
+    def __init__(self, window: int = _WINDOW, clock: TickClock | None = None) -> None:
+        self.clock = clock
+        self.elapsed = 1
         self._periods = np.zeros(window)
         self._compute = np.zeros(window)
         self._window = window
@@ -288,6 +295,8 @@ class TickStats:
             self._t_start = now
         self._last = now
         self.ticks += 1
+        if self.clock is not None:
+            self.elapsed = self.clock.elapsed(now)
         return now
 
     def end(self, t_begin: float) -> None:
@@ -312,6 +321,11 @@ class TickStats:
             "late_fraction": self.late / (self.ticks - 1) if self.ticks > 1 else 0.0,
             "compute_ms_p50": pct(cmp_, 50),
             "compute_ms_p99": pct(cmp_, 99),
+            **({} if self.clock is None else {
+                "missed_ticks": self.clock.missed,    # periods the timer skipped, integrated by the next tick
+                "stalls": self.clock.stalls,          # gaps beyond clock.max_elapsed periods
+                "dropped_ticks": self.clock.dropped,  # their periods beyond the cap, not integrated
+            }),
         }
 
 

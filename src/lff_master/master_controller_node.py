@@ -199,7 +199,7 @@ class MasterControllerNode(ControlNode, Node):
     # ------------------------------------------------------------------ inputs (node_support callbacks)
     def _energy_plausible(self, e_in: Any, _t: float) -> float | None:
         p_max = self.params.master.max_channel_power_W
-        return None if self.controller.channel.plausible(e_in, self.controller.ticks * self.dt, p_max) else p_max
+        return None if self.controller.channel.plausible(e_in, self.controller.elapsed * self.dt, p_max) else p_max
 
     def _accept_energy(self, e_in: Any, _x: Any) -> None:
         self._e_s = np.array(e_in)
@@ -230,6 +230,7 @@ class MasterControllerNode(ControlNode, Node):
                     fade=out.fade, slave_fade=out.slave_fade, alpha_scale=out.alpha_scale,
                     extra_damping_Ns_m=out.extra_damping_Ns_m,
                 ),
+                self._stats.elapsed,  # periods since the last tick: x_m spans the time that passed
             )
             if not all(map(math.isfinite, step.force_command.tolist())):
                 raise FloatingPointError(f"non-finite force command {step.force_command}")

@@ -186,12 +186,15 @@ class MasterDeviceSimNode(ControlNode, Node):
                 self.get_logger().info("force command back")
         u = self._u if fresh else self._u_zero
 
-        # integrate the last tick with the command answering the previous sample, then sense (lockstep order)
-        sim.step(self._x_d, self._dx_d, u, self.dt)
-        self._ticks += 1
-        if self._start_tick is not None and self._ticks >= self._start_tick:
-            self._t_traj = (self._ticks - self._start_tick) * self.dt
-            self._x_d, self._dx_d = self.trajectory.desired(self._t_traj)
+        # integrate the last tick with the command answering the previous sample, then sense (lockstep order);
+        # after skipped timer periods, one sub-step per period that passed (the device and the operator's
+        # trajectory run in real time, the command held)
+        for _ in range(self._stats.elapsed):
+            sim.step(self._x_d, self._dx_d, u, self.dt)
+            self._ticks += 1
+            if self._start_tick is not None and self._ticks >= self._start_tick:
+                self._t_traj = (self._ticks - self._start_tick) * self.dt
+                self._x_d, self._dx_d = self.trajectory.desired(self._t_traj)
         f, vel = sim.sense()
         self._last_f = f
         label, segment = phase_at(self.trajectory, self._t_traj if self._t_traj >= 0.0 else 0.0, self._bounds)

@@ -192,6 +192,8 @@ class SlaveNode(ControlNode, Node):
         if not self.context.ok():
             return
         t_begin = self._stats.begin()
+        elapsed = self._stats.elapsed  # periods since the last tick (> 1 after skipped timer periods)
+        dt = self.dt if elapsed == 1 else self.dt * elapsed
         cfg = self._params.current.built
         now = time.monotonic()
         out = self.supervisor.update(now, cfg.safety)
@@ -206,12 +208,12 @@ class SlaveNode(ControlNode, Node):
         if self.hardware:
             robot_ok = not self.supervisor.watchdog("robot_twist").expired(now, cfg.safety.input_timeout_s)
             v_s = self._robot_v if robot_ok else self._zero
-            self._x_hw = self._x_hw + v_s * self.dt
+            self._x_hw = self._x_hw + v_s * dt
             x_s, f_e = self._x_hw, self._robot_f
         else:
             x_s, v_s = self.plant.x, self.plant.v
             f_e = wall_force(cfg.wall, x_s, v_s)
-        ss = self.controller.step(cfg.controller, x_cmd=x_cmd, v_cmd=v_cmd, x_s=x_s, v_s=v_s, dt=self.dt, fade=out.fade)
+        ss = self.controller.step(cfg.controller, x_cmd=x_cmd, v_cmd=v_cmd, x_s=x_s, v_s=v_s, dt=dt, fade=out.fade)
         f_c = ss.f_c
         if not all(map(math.isfinite, f_c.tolist())):
             f_c = self._zero
@@ -229,6 +231,8 @@ class SlaveNode(ControlNode, Node):
         self._last = (x_cmd, x_s, v_s, f_e, f_c)
         if not self.hardware:
             self.plant.step(cfg.plant, f_c, f_e, self.dt)
+            for _ in range(elapsed - 1):  # the periods the timer skipped: the plant runs in real time
+                self.plant.step(cfg.plant, f_c, wall_force(cfg.wall, self.plant.x, self.plant.v), self.dt)
         self._stats.end(t_begin)
 
     def _publish(self, x_cmd: np.ndarray, x_s: np.ndarray, v_s: np.ndarray, f_e: np.ndarray, f_c: np.ndarray,
