@@ -176,7 +176,9 @@ def test_state_packers_match_rclpy(seed: int) -> None:
         t.position, t.velocity = float(_values(rng, 1)[0]), float(_values(rng, 1)[0])
         t.phase = texts[1]
         t.segment = int(rng.integers(0, 2**32))
-        check(OperatorTargetPacker(frame).pack(sec, nsec, t.position, t.velocity, t.phase, t.segment), t)
+        t.trajectory_time = float(_values(rng, 1)[0])
+        check(OperatorTargetPacker(frame).pack(sec, nsec, t.position, t.velocity, t.phase, t.segment,
+                                               t.trajectory_time), t)
 
 
 def test_master_state_field_order_is_the_message_order() -> None:

@@ -406,9 +406,11 @@ def load_run(bag: str | Path, *, remap: Mapping[str, str] | None = None, dof: in
 
 
 def _trajectory_window(tg: Mapping[str, np.ndarray], clk: _Clock, device_values: Mapping[str, Any]) -> tuple[float, float] | None:
-    """The scripted trajectory's span on the stamp clock, from the operator targets (one per device tick):
-    starts at the target ``rest + 1`` ticks before the first that moves (trajectory time 0), ends one tick
-    after the target ``duration - rest`` ticks after it (the span lff-bringup's summary uses)."""
+    """The scripted trajectory's span on the stamp clock, from the operator targets (the span lff-bringup's
+    summary uses): with ``trajectory_time`` recorded, from the first target inside the trajectory minus its
+    trajectory time to one tick after the last target inside it. Older bags (no such field, one target
+    per device tick): from the target ``rest + 1`` ticks before the first that moves, to one tick after the
+    target ``duration - rest`` ticks after it."""
     try:
         from lff_master.params import trajectory_from_values
 
@@ -417,6 +419,12 @@ def _trajectory_window(tg: Mapping[str, np.ndarray], clk: _Clock, device_values:
     except Exception:  # noqa: BLE001 - not our device sim's parameters
         return None
     stamps = clk.stamp(tg)  # messages are in receive order, as lff-bringup buffers them
+    if "trajectory_time" in tg:
+        tt = np.asarray(tg["trajectory_time"], dtype=float)
+        inside = np.flatnonzero(np.isfinite(tt) & (tt >= 0.0) & (tt < float(traj.duration_s)))
+        if inside.size == 0:
+            return None
+        return float(stamps[inside[0]] - tt[inside[0]]), float(stamps[inside[-1]]) + dt
     moving = np.flatnonzero((tg["position"] != 0.0) | (tg["velocity"] != 0.0))
     if moving.size == 0:
         return None
@@ -670,7 +678,7 @@ def write_run_bag(
         w.write(topics["ss"], tk, ser(SS(header(tk, "slave"), k, "sim", a1(x_m[k]), a1(x_m[k]), a1(x_s[k]),
                 a1(v_s[k]), a1(f_c[k]), a1(f_e[k]), a1(w_s[k]), b1(lim[k] > 0.5)), "lff_interfaces/msg/SlaveState"))
         w.write(topics["tg"], tk, ser(TG(header(tk, "world"), x_d[k], 0.0, "contact" if phase[k] > 0.5 else "free",
-                0), "lff_interfaces/msg/OperatorTarget"))
+                0, t[k]), "lff_interfaces/msg/OperatorTarget"))
         fwd = ser(PE(header(tk, "master"), k, a1(0.0), a1(0.0), a1(x_m[k])), "lff_interfaces/msg/PortEnergy")
         bwd = ser(PE(header(tk, "slave"), k, a1(0.0), a1(0.0), a1(x_s[k])), "lff_interfaces/msg/PortEnergy")
         w.write(topics["fo"], tk, fwd)

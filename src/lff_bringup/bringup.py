@@ -349,30 +349,33 @@ class Monitor:
             self.node.destroy_client(client)
 
     def _scan_targets(self, plan: Plan) -> float | None:
-        """Trajectory start on the header-stamp clock: the first target that moves, minus the
-        trajectory's initial rest (one tick exact). Scans only messages not seen yet."""
-        if getattr(self, "_t_traj0", None) is not None:
-            return self._t_traj0
+        """Trajectory start on the header-stamp clock: the first target inside the trajectory minus its
+        ``trajectory_time`` (the device sim's whole periods since the start); also keeps the stamp of the
+        last target inside the trajectory and whether one past its end was seen. Scans only messages not
+        seen yet."""
         buf = self.buffers.get(G.T_TARGET)
         if not buf:
             return None
         from rclpy.serialization import deserialize_message
 
         from lff_interfaces.msg import OperatorTarget
-        from lff_master.params import trajectory_from_values
 
+        duration = float(plan.trajectory_s) if plan.trajectory_s is not None else math.inf
         i = getattr(self, "_scan_i", 0)
         n = len(buf)
         while i < n:
             m = deserialize_message(buf[i], OperatorTarget)
             i += 1
-            if m.velocity != 0.0 or m.position != 0.0:
-                dt = 1.0 / float(plan.values["master_device_sim"]["rate_hz"])
-                rest = trajectory_from_values(plan.values["master_device_sim"]).start_rest_s
-                self._t_traj0 = m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 - rest - dt
-                # one target per device tick: the trajectory ends this many messages later
-                self._end_index = i - 1 + int(round(((plan.trajectory_s or 0.0) - rest) / dt)) - 1
-                break
+            tt = m.trajectory_time
+            if not (tt >= 0.0):
+                continue
+            stamp = m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
+            if tt < duration:
+                if getattr(self, "_t_traj0", None) is None:
+                    self._t_traj0 = stamp - tt
+                self._last_inside = stamp
+            else:
+                self._past_end = True
         self._scan_i = i
         return getattr(self, "_t_traj0", None)
 
@@ -380,16 +383,9 @@ class Monitor:
         t0 = self._scan_targets(plan)
         if t0 is None:
             return None
-        buf = self.buffers.get(G.T_TARGET) or []
-        end = getattr(self, "_end_index", None)
-        if end is not None and 0 <= end < len(buf):
-            from rclpy.serialization import deserialize_message
-
-            from lff_interfaces.msg import OperatorTarget
-
-            m = deserialize_message(buf[end], OperatorTarget)
+        if getattr(self, "_past_end", False):
             dt = 1.0 / float(plan.values["master_device_sim"]["rate_hz"])
-            return t0, m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 + dt
+            return t0, self._last_inside + dt
         return t0, t0 + float(plan.trajectory_s or math.inf)
 
     def trajectory_finished(self, plan: Plan) -> bool:
@@ -397,8 +393,7 @@ class Monitor:
             return False
         if self._scan_targets(plan) is None:
             return False
-        end = getattr(self, "_end_index", None)
-        return end is not None and len(self.buffers.get(G.T_TARGET) or []) > end
+        return bool(getattr(self, "_past_end", False))
 
     def decoded(self, topic: str) -> list[Any]:
         from rclpy.serialization import deserialize_message

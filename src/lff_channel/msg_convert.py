@@ -366,14 +366,15 @@ class SlaveStatePacker:
 class OperatorTargetPacker:
     """Serialises ``lff_interfaces/OperatorTarget`` (fixed frame_id) straight to CDR."""
 
-    _KINDS = ("time", "string", "f64", "f64", "string", "u32")
+    _KINDS = ("time", "string", "f64", "f64", "string", "u32", "f64")
 
     def __init__(self, frame_id: str) -> None:
         self._frame = frame_id.encode()
         self._layouts = _VariableStrings(self._KINDS, 0)
 
-    def pack(self, sec: int, nanosec: int, position: float, velocity: float, phase: str, segment: int) -> bytes:
+    def pack(self, sec: int, nanosec: int, position: float, velocity: float, phase: str, segment: int,
+             trajectory_time: float) -> bytes:
         ph = phase.encode()
         s = self._layouts.get((len(self._frame), len(ph)))
         return s.pack(_ENCAPS, sec, nanosec, len(self._frame) + 1, self._frame, float(position), float(velocity),
-                      len(ph) + 1, ph, segment)
+                      len(ph) + 1, ph, segment, float(trajectory_time))

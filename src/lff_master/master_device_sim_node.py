@@ -204,7 +204,8 @@ class MasterDeviceSimNode(ControlNode, Node):
         try:
             self._send_ft(self._pack_ft.pack(sec, nsec, f))
             self._send_twist(self._pack_twist.pack(vel))
-            self._send_target(self._pack_target.pack(sec, nsec, self._x_d, self._dx_d, label, segment))
+            self._send_target(self._pack_target.pack(sec, nsec, self._x_d, self._dx_d, label, segment,
+                                                     self._t_traj if self._t_traj >= 0.0 else -1.0))
         except RCLError:
             if self.context.ok():
                 raise
