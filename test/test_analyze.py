@@ -205,7 +205,7 @@ def test_bag_of_a_bringup_run_gives_its_summary_metrics(tmp_path) -> None:
     domain = dom if dom.isdigit() and 1 <= int(dom) <= 101 else str(os.getpid() % 101 + 1)
     bag = tmp_path / "bringup_run"
     proc = subprocess.run([sys.executable, "-m", "lff_bringup.bringup", "--compose", "--record", str(bag),
-                           "--duration", "6", "--domain-id", domain, "--quiet"],
+                           "--recorder", "composed", "--duration", "6", "--domain-id", domain, "--quiet"],
                           env=env, capture_output=True, text=True, timeout=180)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     summary = json.loads((bag / "summary.json").read_text())["metrics"]
@@ -221,3 +221,33 @@ def test_bag_of_a_bringup_run_gives_its_summary_metrics(tmp_path) -> None:
         else:
             assert metrics[key] == pytest.approx(want, rel=1e-3, abs=1e-9), key
     assert metrics["stable"] == summary["stable"]
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_compose_records_with_a_recorder_process_by_default(tmp_path) -> None:
+    """``lff-bringup --record`` (compose) runs the recorder as its own process (``lff-recorder``, the other
+    core): the bag is complete and well-formed and its metrics agree with the summary's (the recorder is
+    a RELIABLE reader of publishers with 1 s of history, so nothing should be lost on a quiet machine;
+    the tolerance allows a few samples)."""
+    import os
+    import subprocess
+    import sys
+
+    pytest.importorskip("rclpy")
+    env = dict(os.environ)
+    dom = env.get("ROS_DOMAIN_ID", "")
+    domain = dom if dom.isdigit() and 1 <= int(dom) <= 101 else str(os.getpid() % 101 + 1)
+    bag = tmp_path / "bringup_run"
+    proc = subprocess.run([sys.executable, "-m", "lff_bringup.bringup", "--compose", "--record", str(bag),
+                           "--duration", "5", "--domain-id", domain, "--quiet"],
+                          env=env, capture_output=True, text=True, timeout=180)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    summary = json.loads((bag / "summary.json").read_text())
+    assert summary["recorder"] == "process", summary.get("recorder")
+    assert check_bag(bag) == []
+    metrics = A.run_metrics(A.load_run(bag))
+    want = summary["metrics"]
+    assert abs(metrics["samples"] - want["samples"]) <= 0.02 * want["samples"], (metrics["samples"], want["samples"])
+    assert metrics["rmse_free_N"] == pytest.approx(want["rmse_free_N"], rel=0.05, abs=0.05)
+

@@ -87,6 +87,10 @@ def parse_args(argv: Sequence[str] | None) -> tuple[argparse.Namespace, list[str
                    help=f"{', '.join(G.METHODS)} or SCHEDULE/PASSIVITY (default {G.DEFAULT_METHOD}: logistic + TDPA)")
     p.add_argument("--duration", type=float, default=None, help="stop after S seconds (sim default: the whole trajectory)")
     p.add_argument("--record", type=Path, default=None, metavar="DIR", help="record a rosbag2 bag into DIR")
+    p.add_argument("--recorder", choices=("process", "composed"), default="process",
+                   help="--record with --compose: the recorder in its own process (default: it takes the other "
+                        "core; composed, its ~15 subscriptions and writer thread share the graph's thread and "
+                        "GIL) or composed into the graph's process (no transport loss possible)")
     p.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID for every node (default: inherited)")
     layout = p.add_mutually_exclusive_group()
     layout.add_argument("--compose", dest="layout", action="store_const", const="compose",
@@ -209,7 +213,7 @@ def prepare(argv: Sequence[str] | None = None) -> Plan:
         duration = (trajectory_s or 0.0) + float(values["master_device_sim"]["trajectory.start_delay"])
     recorder = ""
     if a.record is not None:
-        recorder = _recorder_kind()
+        recorder = _recorder_kind(a.recorder)
         if not recorder:
             raise ConfigError("--record: no recorder available (lff_bringup.recorder_node is not installed)")
         if a.record.exists() and (not a.record.is_dir() or any(a.record.iterdir())):
@@ -225,17 +229,31 @@ def prepare(argv: Sequence[str] | None = None) -> Plan:
                 (method["gain.schedule"], method["passivity.method"]), recorder)
 
 
-def _recorder_kind() -> str:
-    import importlib.util
+def _recorder_exe() -> str | None:
+    """``lff-recorder`` on PATH, else beside this interpreter (a venv's bin/ run without activating it)."""
+    import shutil
 
+    found = shutil.which("lff-recorder")
+    if found:
+        return found
+    beside = Path(sys.executable).parent / "lff-recorder"
+    return str(beside) if beside.is_file() and os.access(beside, os.X_OK) else None
+
+
+def _recorder_kind(wanted: str = "process") -> str:
+    """``class`` (composed) or ``process`` (``lff-recorder``), the wanted one when it is available."""
+    import importlib.util
+    import shutil
+
+    has_process = _recorder_exe() is not None
+    if wanted == "process" and has_process:
+        return "process"
     try:
         if importlib.util.find_spec(G.RECORDER.class_path.split(":")[0]) is not None:
             return "class"
     except (ImportError, ValueError):
         pass
-    import shutil
-
-    return "process" if shutil.which("lff-recorder") else ""
+    return "process" if has_process else ""
 
 
 # ------------------------------------------------------------------------------------------- stop flag
@@ -783,12 +801,11 @@ def _recorder_params(plan: Plan, Parameter: Any) -> list[Any]:
 
 
 def _start_recorder_process(plan: Plan) -> Any:
-    import shutil
     import subprocess
 
     from .supervisor import _pdeathsig, child_env
 
-    exe = shutil.which("lff-recorder") or "lff-recorder"
+    exe = _recorder_exe() or "lff-recorder"
     cmd = [exe, "--ros-args", "-r", f"__node:={G.RECORDER.name}", "-p", f"bag:={plan.args.record.resolve()}", *plan.ros_args]
     return subprocess.Popen(cmd, env=child_env(plan.domain_id, executable=exe), start_new_session=True,
                             preexec_fn=_pdeathsig, stdin=subprocess.DEVNULL)
@@ -1111,6 +1128,7 @@ def build_summary(state: RunState) -> dict[str, Any]:
         "mode": plan.args.mode,
         "layout": plan.args.layout,
         "executor": plan.args.executor,
+        "recorder": {"class": "composed", "process": "process"}.get(plan.recorder) if plan.recorder else None,
         "rt_priority": plan.args.rt_priority,
         "only": plan.args.only,
         "method": f"{plan.method[0]}/{plan.method[1]}",
