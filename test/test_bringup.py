@@ -327,7 +327,9 @@ def test_sigterm_stops_isolated(run, tmp_path: Path) -> None:
 @needs_nodes
 @pytest.mark.parametrize("victim", ["slave", "master_controller"])
 def test_isolate_kill9_one_node_stops_the_rest(run, tmp_path: Path, victim: str) -> None:
-    b = run("--isolate", "--duration", "60")
+    # a grace of 2 s (default 0.5): the fallback takes ~0.17 s, but in one of seven back-to-back runs the
+    # master's states still read 'active' after 0.5 s (a starved process on the saturated 4-process box)
+    b = run("--isolate", "--duration", "60", "--fault-grace-s", "2.0")
     assert b.wait_line("running", 60.0), b.stderr[-4000:]
     pid = _child_pid(b, victim)
     b.snapshot()
