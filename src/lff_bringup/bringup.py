@@ -559,13 +559,13 @@ def print_summary(summary: Mapping[str, Any], stream: Any = sys.stdout) -> None:
     w(f"lff-bringup: {summary.get('mode')} / {summary.get('layout')} / executor {summary.get('executor')} / "
       f"method {summary.get('method')} / {summary.get('status')}\n")
     w(f"  run {summary.get('run_s', 0.0):.2f} s, CPU {summary.get('cpu_cores', float('nan')):.2f} cores\n")
-    w(f"  {'node':20s} {'rate Hz':>8s} {'p50 ms':>7s} {'p99 ms':>7s} {'max ms':>7s} {'late %':>7s} {'rejected':>8s}\n")
+    w(f"  {'node':20s} {'rate Hz':>8s} {'p50 ms':>7s} {'p99 ms':>7s} {'max ms':>7s} {'late %':>7s} {'missed':>7s} {'rejected':>8s}\n")
     for name, row in summary.get("nodes", {}).items():
         def f(key: str, fmt: str = "7.3f", scale: float = 1.0) -> str:
             v = row.get(key)
             return format(v * scale, fmt) if isinstance(v, (int, float)) else " " * int(fmt.split(".")[0] or 7) + "-"
         w(f"  {name:20s} {f('rate_hz', '8.1f')} {f('period_ms_p50')} {f('period_ms_p99')} {f('period_ms_max')} "
-          f"{f('late_fraction', '7.3f', 100.0)} {f('rejected_samples', '8.0f')}\n")
+          f"{f('late_fraction', '7.3f', 100.0)} {f('missed_ticks', '7.0f')} {f('rejected_samples', '8.0f')}\n")
     ch = summary.get("channel", {})
     for direction in ("forward", "backward"):
         d = ch.get(direction)
