@@ -199,7 +199,7 @@ class MasterControllerNode(ControlNode, Node):
     # ------------------------------------------------------------------ inputs (node_support callbacks)
     def _energy_plausible(self, e_in: Any, _t: float) -> float | None:
         p_max = self.params.master.max_channel_power_W
-        return None if self.controller.channel.plausible(e_in, self.controller.elapsed * self.dt, p_max) else p_max
+        return None if self.controller.channel.plausible(e_in, self.controller.time_s, p_max) else p_max
 
     def _accept_energy(self, e_in: Any, _x: Any) -> None:
         self._e_s = np.array(e_in)

@@ -188,6 +188,12 @@ class MasterController:
         self.f_c_held = np.zeros(self.n_dof)
         self.f_e_held = np.zeros(self.n_dof)
 
+    @property
+    def time_s(self) -> float:
+        """Controller time [s]: the nominal periods integrated so far times dt (the channel power bound's
+        clock; equals ``ticks * dt`` when no tick was missed)."""
+        return self.elapsed * self.dt
+
     def step(self, params: MasterParams, inputs: MasterInputs, elapsed_ticks: int = 1) -> MasterStep:
         """One control tick. ``elapsed_ticks``: nominal periods since the previous step (>= 1; 2 when the
         timer skipped one period); the step integrates over ``elapsed_ticks * dt`` with its inputs held
@@ -234,7 +240,7 @@ class MasterController:
         self.alpha = alpha
 
         # a physical bound on how fast the slave's input energy can grow rejects bogus energy packets
-        self.channel.receive(inputs.e_in_slave_received, now_s=self.elapsed * self.dt, max_power_W=params.max_channel_power_W)
+        self.channel.receive(inputs.e_in_slave_received, now_s=self.time_s, max_power_W=params.max_channel_power_W)
         f_c_rx = _vector(inputs.f_c_received, self.n_dof)
         if f_c_rx is not None:
             self.f_c_held = f_c_rx.copy()
