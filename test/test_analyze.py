@@ -190,11 +190,8 @@ def test_plots_tolerate_missing_series_and_nan(tmp_path) -> None:
     assert plot_fig15(results, tmp_path / "f15.png").stat().st_size > 5_000
 
 
-@pytest.mark.ros
-@pytest.mark.slow
-def test_bag_of_a_bringup_run_gives_its_summary_metrics(tmp_path) -> None:
-    """A composed ``lff-bringup --record`` run (recorder in the graph's process: nothing lost): analysing its
-    bag reproduces the metrics bringup wrote into summary.json (same series, same window, same code)."""
+def _recorded_bringup(bag, *args: str) -> dict:
+    """``lff-bringup --compose --record BAG ARGS`` on this run's domain; its summary.json."""
     import os
     import subprocess
     import sys
@@ -203,12 +200,19 @@ def test_bag_of_a_bringup_run_gives_its_summary_metrics(tmp_path) -> None:
     env = dict(os.environ)
     dom = env.get("ROS_DOMAIN_ID", "")
     domain = dom if dom.isdigit() and 1 <= int(dom) <= 101 else str(os.getpid() % 101 + 1)
-    bag = tmp_path / "bringup_run"
-    proc = subprocess.run([sys.executable, "-m", "lff_bringup.bringup", "--compose", "--record", str(bag),
-                           "--recorder", "composed", "--duration", "6", "--domain-id", domain, "--quiet"],
-                          env=env, capture_output=True, text=True, timeout=180)
+    proc = subprocess.run([sys.executable, "-m", "lff_bringup.bringup", "--compose", "--record", str(bag), *args,
+                           "--domain-id", domain, "--quiet"], env=env, capture_output=True, text=True, timeout=180)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
-    summary = json.loads((bag / "summary.json").read_text())["metrics"]
+    return json.loads((bag / "summary.json").read_text())
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_bag_of_a_bringup_run_gives_its_summary_metrics(tmp_path) -> None:
+    """A composed ``lff-bringup --record`` run (recorder in the graph's process: nothing lost): analysing its
+    bag reproduces the metrics bringup wrote into summary.json (same series, same window, same code)."""
+    bag = tmp_path / "bringup_run"
+    summary = _recorded_bringup(bag, "--recorder", "composed", "--duration", "6")["metrics"]
     assert check_bag(bag) == []
     run = A.load_run(bag)
     metrics = A.run_metrics(run)
@@ -230,20 +234,8 @@ def test_compose_records_with_a_recorder_process_by_default(tmp_path) -> None:
     core): the bag is complete and well-formed and its metrics agree with the summary's (the recorder is
     a RELIABLE reader of publishers with 1 s of history, so nothing should be lost on a quiet machine;
     the tolerance allows a few samples)."""
-    import os
-    import subprocess
-    import sys
-
-    pytest.importorskip("rclpy")
-    env = dict(os.environ)
-    dom = env.get("ROS_DOMAIN_ID", "")
-    domain = dom if dom.isdigit() and 1 <= int(dom) <= 101 else str(os.getpid() % 101 + 1)
     bag = tmp_path / "bringup_run"
-    proc = subprocess.run([sys.executable, "-m", "lff_bringup.bringup", "--compose", "--record", str(bag),
-                           "--duration", "5", "--domain-id", domain, "--quiet"],
-                          env=env, capture_output=True, text=True, timeout=180)
-    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
-    summary = json.loads((bag / "summary.json").read_text())
+    summary = _recorded_bringup(bag, "--duration", "5")
     assert summary["recorder"] == "process", summary.get("recorder")
     assert check_bag(bag) == []
     metrics = A.run_metrics(A.load_run(bag))
