@@ -16,30 +16,72 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["PortEnergyCounter"]
+from .jit import kernel
+
+__all__ = ["PortEnergyCounter", "energy_account", "energy_plausible", "energy_receive"]
 
 FloatArray = NDArray[np.float64]
 
 
+@kernel
+def energy_plausible(e_in_remote: FloatArray, t_accepted_s: float, e: FloatArray, now_s: float,
+                     max_power_W: float) -> bool:
+    """Whether a received remote E_in ``e`` is plausible: every entry finite and grown no faster than
+    ``max_power_W`` since the last accepted sample (at ``t_accepted_s``; at least 1 ms is granted)."""
+    budget = max_power_W * max(now_s - t_accepted_s, 1e-3)
+    for i in range(e.shape[0]):
+        x = e[i]
+        if not (math.isfinite(x) and x - e_in_remote[i] <= budget):
+            return False
+    return True
+
+
+@kernel
+def energy_receive(e_in_remote: FloatArray, t_accepted_s: FloatArray, e: FloatArray, now_s: float,
+                   max_power_W: float) -> bool:
+    """Take a plausible received E_in (in place: the running maximum, and the acceptance time in
+    ``t_accepted_s[0]``); returns whether it was taken."""
+    if not energy_plausible(e_in_remote, t_accepted_s[0], e, now_s, max_power_W):
+        return False
+    for i in range(e.shape[0]):
+        if e[i] > e_in_remote[i]:
+            e_in_remote[i] = e[i]
+    t_accepted_s[0] = now_s
+    return True
+
+
+@kernel
+def energy_account(e_in: FloatArray, e_out: FloatArray, power_into_channel: FloatArray, dt: float) -> None:
+    """Book one tick of port power (positive: into the channel) into the cumulative energies, in place."""
+    for i in range(power_into_channel.shape[0]):
+        p = power_into_channel[i]
+        e_in[i] += max(p, 0.0) * dt
+        e_out[i] += max(-p, 0.0) * dt
+
+
 @dataclass
 class PortEnergyCounter:
-    """Cumulative in/out energies at one channel port [J], one entry per DoF."""
+    """Cumulative in/out energies at one channel port [J], one entry per DoF.
+
+    The arrays are the live state, updated in place by the kernels (copy one to keep a value)."""
 
     n_dof: int
     e_in: FloatArray = field(init=False)
     e_out: FloatArray = field(init=False)
     e_in_remote: FloatArray = field(init=False)
     rejected: int = 0
-    _t_accepted: float = 0.0
+    # receiver time of the last accepted remote sample [s], as a 1-element array the kernels update
+    t_accepted_s: FloatArray = field(init=False)
 
     def __post_init__(self) -> None:
-        self.reset()
-
-    def reset(self) -> None:
         self.e_in = np.zeros(self.n_dof)
         self.e_out = np.zeros(self.n_dof)
         self.e_in_remote = np.zeros(self.n_dof)
-        self._t_accepted = 0.0
+        self.t_accepted_s = np.zeros(1)
+
+    def reset(self) -> None:
+        for a in (self.e_in, self.e_out, self.e_in_remote, self.t_accepted_s):
+            a[:] = 0.0
 
     def receive(self, e_in_remote: FloatArray, now_s: float = 0.0, max_power_W: float = np.inf) -> FloatArray:
         """Take a received remote E_in; keeps the maximum (stale or reordered samples are harmless).
@@ -48,31 +90,27 @@ class PortEnergyCounter:
         last accepted sample (at ``now_s``, the receiver's clock [s]) is ignored and counted: one bogus
         packet must not switch the passivity controller off for good.
         """
-        e = np.asarray(e_in_remote, dtype=np.float64)
-        if self.plausible(e, now_s, max_power_W):
-            self.e_in_remote = np.maximum(self.e_in_remote, e)
-            self._t_accepted = now_s
-            return self.e_in_remote
-        self.rejected += 1
+        e = np.ascontiguousarray(e_in_remote, dtype=np.float64)
+        if e.shape != self.e_in_remote.shape or not energy_receive(
+            self.e_in_remote, self.t_accepted_s, e, float(now_s), float(max_power_W)
+        ):
+            self.rejected += 1
         return self.e_in_remote
 
     def plausible(self, e_in_remote: FloatArray, now_s: float = 0.0, max_power_W: float = np.inf) -> bool:
         """Whether :meth:`receive` would take this sample (finite, right shape, grown no faster than
         ``max_power_W`` since the last accepted one): the nodes check on arrival, so the sample is
         rejected and counted like any other malformed input instead of being dropped silently here."""
-        e = np.asarray(e_in_remote, dtype=np.float64)
+        e = np.ascontiguousarray(e_in_remote, dtype=np.float64)
         if e.shape != self.e_in_remote.shape:
             return False
-        budget = max_power_W * max(now_s - self._t_accepted, 1e-3)
-        # per entry on Python floats (1..6 of them: cheaper than numpy reductions), the same IEEE arithmetic
-        return all(math.isfinite(x) and x - r <= budget for x, r in zip(e.tolist(), self.e_in_remote.tolist()))
+        return bool(energy_plausible(self.e_in_remote, float(self.t_accepted_s[0]), e, float(now_s),
+                                     float(max_power_W)))
 
     def observer(self) -> FloatArray:
-        """W = E_in(remote, received) - E_out(local) [J]."""
+        """W = E_in(remote, received) - E_out(local) [J] (a new array)."""
         return self.e_in_remote - self.e_out
 
     def account(self, power_into_channel: FloatArray, dt: float) -> None:
         """Book one tick of port power (positive: into the channel)."""
-        p = np.asarray(power_into_channel, dtype=np.float64)
-        self.e_in = self.e_in + np.maximum(p, 0.0) * dt
-        self.e_out = self.e_out + np.maximum(-p, 0.0) * dt
+        energy_account(self.e_in, self.e_out, np.ascontiguousarray(power_into_channel, dtype=np.float64), float(dt))
