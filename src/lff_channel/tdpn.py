@@ -90,9 +90,9 @@ class PortEnergyCounter:
         last accepted sample (at ``now_s``, the receiver's clock [s]) is ignored and counted: one bogus
         packet must not switch the passivity controller off for good.
         """
-        e = np.ascontiguousarray(e_in_remote, dtype=np.float64)
+        e = np.asarray(e_in_remote, dtype=np.float64)  # (ascontiguousarray would make a 0-d array 1-d)
         if e.shape != self.e_in_remote.shape or not energy_receive(
-            self.e_in_remote, self.t_accepted_s, e, float(now_s), float(max_power_W)
+            self.e_in_remote, self.t_accepted_s, np.ascontiguousarray(e), float(now_s), float(max_power_W)
         ):
             self.rejected += 1
         return self.e_in_remote
@@ -101,10 +101,10 @@ class PortEnergyCounter:
         """Whether :meth:`receive` would take this sample (finite, right shape, grown no faster than
         ``max_power_W`` since the last accepted one): the nodes check on arrival, so the sample is
         rejected and counted like any other malformed input instead of being dropped silently here."""
-        e = np.ascontiguousarray(e_in_remote, dtype=np.float64)
+        e = np.asarray(e_in_remote, dtype=np.float64)
         if e.shape != self.e_in_remote.shape:
             return False
-        return bool(energy_plausible(self.e_in_remote, float(self.t_accepted_s[0]), e, float(now_s),
+        return bool(energy_plausible(self.e_in_remote, float(self.t_accepted_s[0]), np.ascontiguousarray(e), float(now_s),
                                      float(max_power_W)))
 
     def observer(self) -> FloatArray:

@@ -21,18 +21,23 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import NDArray
 
-from lff_channel.tdpn import PortEnergyCounter
+from lff_channel.jit import kernel
+from lff_channel.tdpn import PortEnergyCounter, energy_receive
 
-from .bilateral import master_channel_step
-from .ft_conditioning import FTConditioner, FTConditioningParams
-from .gain_schedule import GainScheduleParams, evaluate_alpha
-from .passivity import GainPortState, PassivityParams, gain_port_step
+from .bilateral import master_channel_kernel
+from .ft_conditioning import FTConditioner, FTConditioningParams, ft_condition_kernel
+from .gain_schedule import GainScheduleParams, alpha_kernel
+from .passivity import GainPortState, PassivityParams, gain_port_kernel
 
-__all__ = ["MasterParamError", "MasterParams", "MasterInputs", "MasterStep", "MasterController"]
+__all__ = [
+    "MasterParamError", "MasterParams", "MasterInputs", "MasterStep", "MasterController", "master_step_kernel",
+    "N_MASTER_STATE", "N_MASTER_OUT",
+]
 
 FloatArray = NDArray[np.float64]
 
@@ -42,17 +47,16 @@ _ABSURD = 1e6
 _MAX_EXTRA_DAMPING_NS_M = 1e6
 
 
-def _vector(x: object, n: int) -> FloatArray | None:
-    """``x`` as a float vector of shape (n,), every entry finite and within +-_ABSURD; else None."""
+def _input(x: object, n: int) -> tuple[FloatArray, bool]:
+    """``x`` as a contiguous float vector and whether it has shape (n,) (else zeros, False). Its values are
+    checked by the kernel (finite, within +-_ABSURD)."""
     try:
         a = np.asarray(x, dtype=np.float64)
     except (TypeError, ValueError):
-        return None
-    # NaN fails the comparison, so this one test rejects NaN, Inf and absurd values (on Python floats:
-    # for 1..6 entries cheaper than a numpy reduction)
-    if a.shape != (n,) or not all(abs(v) <= _ABSURD for v in a.tolist()):
-        return None
-    return a
+        return np.zeros(n), False
+    if a.shape != (n,):
+        return np.zeros(n), False
+    return np.ascontiguousarray(a), True
 
 
 def _factor(x: object, upper: float = 1.0) -> float:
@@ -62,6 +66,22 @@ def _factor(x: object, upper: float = 1.0) -> float:
     except (TypeError, ValueError):
         return 0.0
     return 0.0 if math.isnan(value) else min(max(value, 0.0), upper)
+
+
+# Packed parameter vector of master_step_kernel (MasterParams.packed)
+(P_KIND, P_ALPHA_MAX, P_K, P_FE0, P_FEMAX, P_ON_NORM, P_METHOD, P_MODEL_M, P_MODEL_B, P_V_FLOOR, P_GAMMA_MAX,
+ P_RELEASE, P_LOWPASS, P_DEADBAND, P_SATURATION, P_MAX_ABS, P_C2, P_CH_TDPA, P_BETA_MAX, P_ALPHA_RATE,
+ P_FORCE_LIMIT, P_FORCE_RATE, P_MAX_CH_POWER, N_PARAMS) = range(24)
+# Rows of the controller's state matrix (n_dof columns); the sub-objects' arrays are views of these rows
+(S_FT_BIAS, S_FT_FILTERED, S_FT_OUTPUT, S_GAMMA, S_DEBT, S_E_OBS, S_E_IN, S_E_OUT, S_E_IN_REMOTE, S_X_M,
+ S_ALPHA, S_U_PREV, S_F_C_HELD, S_F_E_HELD, N_MASTER_STATE) = range(15)
+# Scalar state: [0] the F/T low-pass is primed, [1] receiver time of the last accepted slave energy [s]
+F_FT_PRIMED, F_T_ACCEPTED, N_MASTER_FLAGS = range(3)
+# Rows of the kernel's output matrix (MasterStep fields)
+(O_FORCE_COMMAND, O_F_H, O_ALPHA, O_ALPHA_DOT, O_DALPHA_DFE, O_GAMMA, O_P_OBS, O_E_OBS_GAIN, O_GAIN_DEBT,
+ O_BETA, O_W_M, O_F_M, O_X_M, O_V_M, O_E_IN, O_E_OUT, O_PC_ACTIVE, N_MASTER_OUT) = range(18)
+# bits of master_step_kernel's result
+R_F_H_ACCEPTED, R_ENERGY_REJECTED = 1, 2
 
 
 class MasterParamError(ValueError):
@@ -103,6 +123,21 @@ class MasterParams:
         for name, value, lower, strict in checks:
             if not math.isfinite(value) or value < lower or (strict and value == lower):
                 raise MasterParamError(f"{name} must be finite and {'>' if strict else '>='} {lower}, got {value}")
+
+    @cached_property
+    def packed(self) -> FloatArray:
+        """The snapshot as :func:`master_step_kernel` reads it (``P_*`` indices); computed once per snapshot."""
+        sc, pc, ft = self.schedule, self.passivity, self.ft
+        p = np.zeros(N_PARAMS)
+        p[P_KIND], p[P_ALPHA_MAX], p[P_K], p[P_FE0], p[P_FEMAX] = sc.code, sc.alpha_max, sc.k_per_N, sc.f_e0_N, sc.f_e_max_N
+        p[P_ON_NORM] = float(sc.on_norm)
+        p[P_METHOD], p[P_MODEL_M], p[P_MODEL_B] = pc.code, pc.model_mass_kg, pc.model_damping_Ns_m
+        p[P_V_FLOOR], p[P_GAMMA_MAX], p[P_RELEASE] = pc.v_floor_m_s, pc.gamma_max_Ns_m, pc.gamma_release_s
+        p[P_LOWPASS], p[P_DEADBAND], p[P_SATURATION], p[P_MAX_ABS] = ft.lowpass_hz, ft.deadband_N, ft.saturation_N, ft.max_abs_N
+        p[P_C2], p[P_CH_TDPA], p[P_BETA_MAX] = self.c2, float(self.channel_tdpa), self.beta_max_Ns_m
+        p[P_ALPHA_RATE], p[P_FORCE_LIMIT], p[P_FORCE_RATE] = self.alpha_rate_max_per_s, self.force_limit_N, self.force_rate_limit_N_s
+        p[P_MAX_CH_POWER] = self.max_channel_power_W
+        return p  # (writable: a read-only array would be another numba specialization)
 
     def with_method(self, schedule: str | None = None, passivity: str | None = None) -> "MasterParams":
         out = self
@@ -155,9 +190,108 @@ class MasterStep:
     pc_active: NDArray[np.bool_]
 
 
+@kernel
+def _within(x: FloatArray, bound: float) -> bool:
+    for i in range(x.shape[0]):
+        if not abs(x[i]) <= bound:  # NaN fails the comparison
+            return False
+    return True
+
+
+@kernel
+def master_step_kernel(
+    p: FloatArray, st: FloatArray, flags: FloatArray,
+    f_h_raw: FloatArray, has_f_h: bool, v_in: FloatArray, f_c_rx: FloatArray, has_f_c: bool,
+    f_e_rx: FloatArray, has_f_e: bool, e_rx: FloatArray, has_e: bool,
+    fade: float, slave_fade: float, alpha_scale: float, extra_damping_Ns_m: float,
+    first: bool, now_s: float, dt: float, out: FloatArray,
+) -> int:
+    """One master control tick (steps 1-5 of the module docstring), over the state matrix ``st``
+    (``S_*`` rows x n_dof, updated in place) and ``flags`` (``F_*``), with the packed parameters ``p``
+    (``P_*``). Writes the ``O_*`` rows of ``out``; returns ``R_*`` bits.
+
+    Inputs: ``f_h_raw`` the newest handle sample (``has_f_h`` False: none, hold the output), ``v_in`` V_m
+    [m/s] (zeros when not finite/absurd), the received F_c, F_e [N] (``has_*`` False or not finite: hold the
+    last good one) and the slave's E_in [J] (``has_e``: a sample to check and take), the supervisor's
+    factors (already clipped to their ranges), ``first`` (no previous alpha), ``now_s`` the controller's
+    clock for the energy power bound [s], ``dt`` the time this tick spans [s].
+    """
+    n = st.shape[1]
+    result = 0
+    # 1. F_h (eq. 1's handle force), conditioned; a rejected sample keeps the last output
+    if has_f_h and ft_condition_kernel(f_h_raw, st[S_FT_BIAS], st[S_FT_FILTERED], st[S_FT_OUTPUT],
+                                       flags[F_FT_PRIMED:F_FT_PRIMED + 1], p[P_LOWPASS], p[P_DEADBAND],
+                                       p[P_SATURATION], p[P_MAX_ABS], dt):
+        result |= R_F_H_ACCEPTED
+    f_h = st[S_FT_OUTPUT]
+    v = out[O_V_M]
+    ok = _within(v_in, _ABSURD)
+    for i in range(n):
+        v[i] = v_in[i] if ok else 0.0  # never integrate garbage
+    # 2. alpha(F~_e) (eq. 3), rate-limited; alpha_dot for eq. 9
+    if has_f_e and _within(f_e_rx, _ABSURD):
+        st[S_F_E_HELD, :] = f_e_rx
+    f_e = st[S_F_E_HELD] * slave_fade if slave_fade != 1.0 else st[S_F_E_HELD]
+    alpha, alpha_dot = out[O_ALPHA], out[O_ALPHA_DOT]
+    alpha_kernel(int(p[P_KIND]), p[P_ALPHA_MAX], p[P_K], p[P_FE0], p[P_FEMAX], p[P_ON_NORM] != 0.0, f_e, alpha,
+                 out[O_DALPHA_DFE])
+    prev = st[S_ALPHA]
+    step_max = p[P_ALPHA_RATE] * dt
+    for i in range(n):
+        target = alpha[i] * alpha_scale if alpha_scale != 1.0 else alpha[i]
+        if first:
+            alpha[i], alpha_dot[i] = target, 0.0
+        else:
+            a = prev[i] + min(max(target - prev[i], -step_max), step_max)
+            alpha[i], alpha_dot[i] = a, (a - prev[i]) / dt
+        prev[i] = alpha[i]
+    # 3. F~_m = C2 F_c(t - T_b) with the master-side channel TDPA; a physical bound on how fast the slave's
+    # input energy can grow rejects bogus energy packets
+    if has_e and not energy_receive(st[S_E_IN_REMOTE], flags[F_T_ACCEPTED:F_T_ACCEPTED + 1], e_rx, now_s,
+                                    p[P_MAX_CH_POWER]):
+        result |= R_ENERGY_REJECTED
+    if has_f_c and _within(f_c_rx, _ABSURD):
+        st[S_F_C_HELD, :] = f_c_rx
+    f_c = st[S_F_C_HELD] * slave_fade if slave_fade != 1.0 else st[S_F_C_HELD]
+    f_m = out[O_F_M]
+    master_channel_kernel(st[S_E_IN], st[S_E_OUT], st[S_E_IN_REMOTE], f_c, v, p[P_C2], p[P_CH_TDPA] != 0.0,
+                          p[P_BETA_MAX], dt, f_m, out[O_BETA])
+    # 4. gamma: the gain-port passivity controller (eq. 5, 9 or 10-11)
+    gain_port_kernel(int(p[P_METHOD]), p[P_MODEL_M], p[P_MODEL_B], p[P_V_FLOOR], p[P_GAMMA_MAX], p[P_RELEASE],
+                     st[S_GAMMA], st[S_DEBT], st[S_E_OBS], f_h, v, f_m, alpha, alpha_dot, dt, out[O_P_OBS])
+    # 5. u = alpha F_h - F~_m - gamma V_m (eq. 6), then fade, force-rate limit and saturation
+    du_max = p[P_FORCE_RATE] * dt
+    limit = p[P_FORCE_LIMIT]
+    u_prev = st[S_U_PREV]
+    for i in range(n):
+        g = st[S_GAMMA, i]
+        u = alpha[i] * f_h[i] - f_m[i] - (g + extra_damping_Ns_m if extra_damping_Ns_m != 0.0 else g) * v[i]
+        if fade != 1.0:
+            u = u * fade
+        u = min(max(u, u_prev[i] - du_max), u_prev[i] + du_max)
+        u = min(max(u, -limit), limit)
+        u_prev[i] = u
+        st[S_X_M, i] += v[i] * dt
+        out[O_FORCE_COMMAND, i] = u
+        out[O_F_H, i] = f_h[i]
+        out[O_GAMMA, i] = g
+        out[O_E_OBS_GAIN, i] = st[S_E_OBS, i]
+        out[O_GAIN_DEBT, i] = st[S_DEBT, i]
+        out[O_W_M, i] = st[S_E_IN_REMOTE, i] - st[S_E_OUT, i]
+        out[O_X_M, i] = st[S_X_M, i]
+        out[O_E_IN, i] = st[S_E_IN, i]
+        out[O_E_OUT, i] = st[S_E_OUT, i]
+        out[O_PC_ACTIVE, i] = 1.0 if g > 0.0 else 0.0
+    return result
+
+
 @dataclass
 class MasterController:
-    """Stateful master controller for ``n_dof`` axes at period ``dt`` [s]."""
+    """Stateful master controller for ``n_dof`` axes at period ``dt`` [s].
+
+    The state lives in one matrix (``S_*`` rows) that :func:`master_step_kernel` updates in place; the
+    attributes (``x_m``, ``alpha``, ``ft.bias``, ``channel.e_in``, ...) are views of its rows (copy one to
+    keep a value). Step results are fresh arrays."""
 
     n_dof: int
     dt: float = 0.001
@@ -172,21 +306,28 @@ class MasterController:
     ticks: int = 0
     elapsed: int = 0  # nominal periods integrated so far (== ticks when no tick was missed)
     _method: tuple[str, str] | None = None
+    state: FloatArray = field(init=False, repr=False)
+    flags: FloatArray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         if self.n_dof < 1:
             raise MasterParamError("n_dof must be >= 1")
         if not (math.isfinite(self.dt) and self.dt > 0.0):
             raise MasterParamError(f"dt must be > 0, got {self.dt}")
-        self.ft = FTConditioner(self.n_dof)
-        self.gain_port = GainPortState(self.n_dof)
-        self.channel = PortEnergyCounter(self.n_dof)
-        self.x_m = np.zeros(self.n_dof)
-        self.alpha = np.zeros(self.n_dof)
-        self.u_prev = np.zeros(self.n_dof)
+        n = self.n_dof
+        st = self.state = np.zeros((N_MASTER_STATE, n))
+        self.flags = np.zeros(N_MASTER_FLAGS)
+        self.ft = FTConditioner(n)
+        self.ft.bias, self.ft._filtered, self.ft.output = st[S_FT_BIAS], st[S_FT_FILTERED], st[S_FT_OUTPUT]
+        self.ft._primed = self.flags[F_FT_PRIMED:F_FT_PRIMED + 1]
+        self.gain_port = GainPortState(n)
+        self.gain_port.gamma, self.gain_port.debt_J, self.gain_port.e_obs_J = st[S_GAMMA], st[S_DEBT], st[S_E_OBS]
+        self.channel = PortEnergyCounter(n)
+        self.channel.e_in, self.channel.e_out, self.channel.e_in_remote = st[S_E_IN], st[S_E_OUT], st[S_E_IN_REMOTE]
+        self.channel.t_accepted_s = self.flags[F_T_ACCEPTED:F_T_ACCEPTED + 1]
+        self.x_m, self.alpha, self.u_prev = st[S_X_M], st[S_ALPHA], st[S_U_PREV]
         # last well-formed slave forces received (a malformed sample is not used; the last good one is held)
-        self.f_c_held = np.zeros(self.n_dof)
-        self.f_e_held = np.zeros(self.n_dof)
+        self.f_c_held, self.f_e_held = st[S_F_C_HELD], st[S_F_E_HELD]
 
     @property
     def time_s(self) -> float:
@@ -195,12 +336,9 @@ class MasterController:
         return self.elapsed * self.dt
 
     def step(self, params: MasterParams, inputs: MasterInputs, elapsed_ticks: int = 1) -> MasterStep:
-        """One control tick. ``elapsed_ticks``: nominal periods since the previous step (>= 1; 2 when the
-        timer skipped one period); the step integrates over ``elapsed_ticks * dt`` with its inputs held
-        (zero-order hold, as the device saw the previous command)."""
-        # Factors of exactly 1 (fades, alpha_scale: the normal case) and a zero extra damping are skipped:
-        # x * 1.0 and x + 0.0 (x never -0.0 here) are x bit for bit, and each numpy call on these tiny
-        # arrays costs ~0.5 us.
+        """One control tick (:func:`master_step_kernel`). ``elapsed_ticks``: nominal periods since the
+        previous step (>= 1; 2 when the timer skipped one period); the step integrates over
+        ``elapsed_ticks * dt`` with its inputs held (zero-order hold, as the device saw the previous command)."""
         if elapsed_ticks == 1:
             dt = self.dt
         else:
@@ -212,80 +350,46 @@ class MasterController:
             # a new passivity method starts with fresh observers (no debt or energy carried across)
             self.gain_port.reset()
         self._method = method
-
-        if inputs.f_h_raw is None:
-            f_h, accepted = self.ft.output, False
-        else:
-            f_h, accepted = self.ft.update(inputs.f_h_raw, params.ft, dt)
-        v_m = _vector(inputs.v_m, self.n_dof)
-        if v_m is None:
-            v_m = np.zeros(self.n_dof)  # the node rejects these first; never integrate garbage
-
-        slave_fade = _factor(inputs.slave_fade)
-        f_e_rx = _vector(inputs.f_e_received, self.n_dof)
-        if f_e_rx is not None:
-            self.f_e_held = f_e_rx.copy()  # no alias of the caller's buffer
-        f_e = self.f_e_held * slave_fade if slave_fade != 1.0 else self.f_e_held
-        alpha_target, dalpha_dfe = evaluate_alpha(params.schedule, f_e)
-        alpha_scale = _factor(inputs.alpha_scale)
-        if alpha_scale != 1.0:
-            alpha_target = alpha_target * alpha_scale
-        if self.ticks == 0:
-            alpha = alpha_target
-            alpha_dot = np.zeros(self.n_dof)
-        else:
-            step_max = params.alpha_rate_max_per_s * dt
-            alpha = self.alpha + np.minimum(np.maximum(alpha_target - self.alpha, -step_max), step_max)
-            alpha_dot = (alpha - self.alpha) / dt
-        self.alpha = alpha
-
-        # a physical bound on how fast the slave's input energy can grow rejects bogus energy packets
-        self.channel.receive(inputs.e_in_slave_received, now_s=self.time_s, max_power_W=params.max_channel_power_W)
-        f_c_rx = _vector(inputs.f_c_received, self.n_dof)
-        if f_c_rx is not None:
-            self.f_c_held = f_c_rx.copy()
-        f_c = self.f_c_held * slave_fade if slave_fade != 1.0 else self.f_c_held
-        f_m, beta = master_channel_step(
-            self.channel,
-            f_c_received=f_c,
-            v_m=v_m,
-            c2=params.c2,
-            tdpa=params.channel_tdpa,
-            beta_max_Ns_m=params.beta_max_Ns_m,
-            dt=dt,
+        n = self.n_dof
+        has_f_h = inputs.f_h_raw is not None
+        f_h_raw, shape_ok = _input(inputs.f_h_raw, n) if has_f_h else (np.zeros(n), False)
+        if has_f_h and not shape_ok:
+            self.ft.rejected += 1
+            has_f_h = False
+        v_in, _ = _input(inputs.v_m, n)
+        f_c_rx, has_f_c = _input(inputs.f_c_received, n)
+        f_e_rx, has_f_e = _input(inputs.f_e_received, n)
+        e_rx, has_e = _input(inputs.e_in_slave_received, n)
+        out = np.empty((N_MASTER_OUT, n))
+        result = master_step_kernel(
+            params.packed, self.state, self.flags, f_h_raw, has_f_h, v_in, f_c_rx, has_f_c, f_e_rx, has_f_e,
+            e_rx, has_e, _factor(inputs.fade), _factor(inputs.slave_fade), _factor(inputs.alpha_scale),
+            _factor(inputs.extra_damping_Ns_m, _MAX_EXTRA_DAMPING_NS_M), self.ticks == 0, self.time_s, float(dt), out,
         )
-        gp = gain_port_step(
-            params.passivity, self.gain_port, f_h=f_h, v_m=v_m, f_m=f_m, alpha=alpha, alpha_dot=alpha_dot, dt=dt
-        )
-        damping = _factor(inputs.extra_damping_Ns_m, _MAX_EXTRA_DAMPING_NS_M)
-        u = alpha * f_h - f_m - (gp.gamma + damping if damping != 0.0 else gp.gamma) * v_m
-        fade = _factor(inputs.fade)
-        if fade != 1.0:
-            u = u * fade
-        du_max = params.force_rate_limit_N_s * dt
-        u = np.minimum(np.maximum(u, self.u_prev - du_max), self.u_prev + du_max)
-        u = np.minimum(np.maximum(u, -params.force_limit_N), params.force_limit_N)
-        self.u_prev = u
-        self.x_m = self.x_m + v_m * dt
+        accepted = bool(result & R_F_H_ACCEPTED)
+        if has_f_h and not accepted:
+            self.ft.rejected += 1
+        if result & R_ENERGY_REJECTED or not has_e:
+            self.channel.rejected += 1
         self.ticks += 1
         self.elapsed += elapsed_ticks
         return MasterStep(
-            force_command=u,
-            f_h=f_h,
+            force_command=out[O_FORCE_COMMAND],
+            f_h=out[O_F_H],
             f_h_accepted=accepted,
-            alpha=alpha,
-            alpha_dot=alpha_dot,
-            dalpha_dfe=dalpha_dfe,
-            gamma=gp.gamma,
-            p_obs=gp.p_obs,
-            e_obs_gain=gp.e_obs_J,
-            gain_debt=gp.debt_J,
-            beta=beta,
-            w_m=self.channel.observer(),
-            f_m=f_m,
-            x_m=self.x_m,
-            v_m=v_m,
-            e_in=self.channel.e_in,
-            e_out=self.channel.e_out,
-            pc_active=gp.active,
+            alpha=out[O_ALPHA],
+            alpha_dot=out[O_ALPHA_DOT],
+            dalpha_dfe=out[O_DALPHA_DFE],
+            gamma=out[O_GAMMA],
+            p_obs=out[O_P_OBS],
+            e_obs_gain=out[O_E_OBS_GAIN],
+            gain_debt=out[O_GAIN_DEBT],
+            beta=out[O_BETA],
+            w_m=out[O_W_M],
+            f_m=out[O_F_M],
+            x_m=out[O_X_M],
+            v_m=out[O_V_M],
+            e_in=out[O_E_IN],
+            e_out=out[O_E_OUT],
+            pc_active=out[O_PC_ACTIVE] > 0.0,
         )

@@ -13,14 +13,20 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
+import math
+
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["ScheduleError", "GainScheduleParams", "SCHEDULES", "evaluate_alpha"]
+from lff_channel.jit import kernel
+
+__all__ = ["ScheduleError", "GainScheduleParams", "SCHEDULES", "SCHEDULE_CODES", "evaluate_alpha", "alpha_kernel"]
 
 FloatArray = NDArray[np.float64]
 Schedule = Literal["none", "constant", "linear", "logistic"]
 SCHEDULES: tuple[str, ...] = ("none", "constant", "linear", "logistic")
+# the schedule as the kernels see it (an int)
+SCHEDULE_CODES: dict[str, int] = {name: code for code, name in enumerate(SCHEDULES)}
 # exp() argument bound: beyond +-700 the logistic is 0 or alpha_max to double precision anyway
 _EXP_LIMIT = 700.0
 
@@ -50,6 +56,11 @@ class GainScheduleParams:
     f_e_max_N: float = 30.0
     on_norm: bool = False
 
+    @property
+    def code(self) -> int:
+        """The schedule kind as :func:`alpha_kernel` takes it."""
+        return SCHEDULE_CODES[self.kind]
+
     def __post_init__(self) -> None:
         if self.kind not in SCHEDULES:
             raise ScheduleError(f"unknown gain schedule {self.kind!r}; expected one of {SCHEDULES}")
@@ -68,42 +79,64 @@ def _check(ok: bool, message: str) -> None:
         raise ScheduleError(message)
 
 
-def _magnitude(f_e: FloatArray, on_norm: bool) -> tuple[FloatArray, FloatArray]:
-    """|F_e| to schedule on (broadcast to f_e's shape) and d|F_e|/dF_e per axis."""
-    if on_norm:
-        trans = f_e[..., : min(3, f_e.shape[-1])]
-        norm = np.sqrt(np.sum(trans * trans, axis=-1, keepdims=True))
-        mag = np.broadcast_to(norm, f_e.shape)
-        # derivative of the norm w.r.t. the own axis (0 for rotational axes, guarded at 0)
-        dmag = np.where(mag > 0.0, f_e / np.where(mag > 0.0, mag, 1.0), 0.0)
-        if f_e.shape[-1] > 3:
-            dmag = dmag.copy()
-            dmag[..., 3:] = 0.0
-        return mag, dmag
-    return np.abs(f_e), np.sign(f_e)
-
-
-def evaluate_alpha(params: GainScheduleParams, f_e: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """alpha(F~_e) and d alpha / d F~_e per axis.
+@kernel
+def alpha_kernel(
+    kind: int, alpha_max: float, k_per_N: float, f_e0_N: float, f_e_max_N: float, on_norm: bool,
+    f_e: FloatArray, alpha: FloatArray, dalpha: FloatArray,
+) -> None:
+    """alpha(F~_e) and d alpha / d F~_e of one force vector ``f_e`` (n,), written into ``alpha`` and
+    ``dalpha``. ``kind``: ``SCHEDULE_CODES`` (0 none, 1 constant, 2 linear, 3 logistic).
 
     logistic (eq. 3): alpha = alpha_max / (1 + exp(k (|F_e| - F_e0))),
         d alpha / d|F_e| = -k alpha (1 - alpha / alpha_max).
     linear (Fig. 8 left): alpha = alpha_max * clip(1 - |F_e| / F_e_max, 0, 1).
+    |F_e| is per axis, or with ``on_norm`` the norm of the translational force (first three axes) for
+    every axis, with d|F_e|/dF_i = F_i / |F_e| on the translational axes (0 at |F_e| = 0) and 0 on torques.
     """
+    n = f_e.shape[0]
+    if kind == 0 or alpha_max == 0.0 or kind == 1:
+        value = alpha_max if kind == 1 else 0.0
+        for i in range(n):
+            alpha[i] = value
+            dalpha[i] = 0.0
+        return
+    norm = 0.0
+    if on_norm:
+        for i in range(min(3, n)):
+            norm += f_e[i] * f_e[i]
+        norm = math.sqrt(norm)
+    for i in range(n):
+        if on_norm:
+            mag = norm
+            dmag = f_e[i] / norm if norm > 0.0 and i < 3 else 0.0
+        else:
+            mag = abs(f_e[i])
+            dmag = 1.0 if f_e[i] > 0.0 else (-1.0 if f_e[i] < 0.0 else 0.0)
+        if kind == 2:
+            ratio = mag / f_e_max_N
+            alpha[i] = alpha_max * min(max(1.0 - ratio, 0.0), 1.0)
+            dalpha[i] = (-alpha_max / f_e_max_N if ratio < 1.0 else 0.0) * dmag
+        else:
+            u = min(max(k_per_N * (mag - f_e0_N), -_EXP_LIMIT), _EXP_LIMIT)
+            s = 1.0 / (1.0 + math.exp(u))
+            alpha[i] = alpha_max * s
+            dalpha[i] = -alpha_max * k_per_N * s * (1.0 - s) * dmag
+
+
+@kernel
+def _alpha_rows(kind: int, alpha_max: float, k_per_N: float, f_e0_N: float, f_e_max_N: float, on_norm: bool,
+                f_e: FloatArray, alpha: FloatArray, dalpha: FloatArray) -> None:
+    for r in range(f_e.shape[0]):
+        alpha_kernel(kind, alpha_max, k_per_N, f_e0_N, f_e_max_N, on_norm, f_e[r], alpha[r], dalpha[r])
+
+
+def evaluate_alpha(params: GainScheduleParams, f_e: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """alpha(F~_e) and d alpha / d F~_e per axis (:func:`alpha_kernel`); the last axis of ``f_e`` is the
+    DoF axis, leading axes (a batch) are evaluated row by row."""
     f_e = np.asarray(f_e, dtype=np.float64)
-    kind = params.kind
-    if kind == "none" or params.alpha_max == 0.0:
-        return np.zeros(f_e.shape), np.zeros(f_e.shape)
-    if kind == "constant":
-        return np.full(f_e.shape, params.alpha_max), np.zeros(f_e.shape)
-    mag, dmag = _magnitude(f_e, params.on_norm)
-    if kind == "linear":
-        ratio = mag / params.f_e_max_N
-        alpha = params.alpha_max * np.minimum(np.maximum(1.0 - ratio, 0.0), 1.0)
-        dalpha = np.where(ratio < 1.0, -params.alpha_max / params.f_e_max_N, 0.0) * dmag
-        return alpha, dalpha
-    u = np.minimum(np.maximum(params.k_per_N * (mag - params.f_e0_N), -_EXP_LIMIT), _EXP_LIMIT)
-    s = 1.0 / (1.0 + np.exp(u))
-    alpha = params.alpha_max * s
-    dalpha = -params.alpha_max * params.k_per_N * s * (1.0 - s) * dmag
-    return alpha, dalpha
+    shape = f_e.shape
+    rows = np.ascontiguousarray(f_e.reshape(-1, shape[-1] if f_e.ndim else 1))
+    alpha, dalpha = np.empty(rows.shape), np.empty(rows.shape)
+    _alpha_rows(params.code, float(params.alpha_max), float(params.k_per_N), float(params.f_e0_N),
+                float(params.f_e_max_N), bool(params.on_norm), rows, alpha, dalpha)
+    return alpha.reshape(shape), dalpha.reshape(shape)
