@@ -8,6 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from lff_channel.jit import kernel
 from lff_slave.core import (
     SlaveController,
     SlaveControllerParams,
@@ -15,7 +16,10 @@ from lff_slave.core import (
     VirtualSlave,
     VirtualSlaveParams,
     VirtualWallParams,
+    plant_step_kernel,
+    slave_step_kernel,
     wall_force,
+    wall_force_kernel,
 )
 
 DT = 1e-3
@@ -309,3 +313,68 @@ def test_faded_force_is_what_the_port_books() -> None:
                      dt=1e-3, fade=0.5)
     assert step.f_c[0] == pytest.approx(5.0)
     assert ctrl.energy.e_out[0] == pytest.approx(5e-4)
+
+
+# ------------------------------------------------------------------------------ kernels and live state
+def test_state_is_updated_in_place_and_step_results_are_copies() -> None:
+    p = SlaveControllerParams(tdpa=True, e0_J=0.05)
+    ctl = SlaveController(2)
+    state = (ctl.x_app, ctl.x_cmd_prev, ctl.has_prev, ctl.energy.e_in, ctl.energy.e_out, ctl.energy.e_in_remote)
+    x_cmd = A([0.01, -0.02])
+    s1 = ctl.step(p, x_cmd=x_cmd, v_cmd=A([0.1, 0.0]), x_s=np.zeros(2), v_s=A([0.2, -0.1]), dt=DT)
+    kept = s1.x_app.copy()
+    assert s1.x_app is not ctl.x_app and ctl.has_prev[0] == 1.0
+    x_cmd[:] = 1.0  # the caller's array is not the controller's memory of x_cmd
+    assert ctl.x_cmd_prev.tolist() == [0.01, -0.02]
+    ctl.step(p, x_cmd=A([0.5, 0.5]), v_cmd=A([0.0, 0.0]), x_s=np.zeros(2), v_s=A([0.2, -0.1]), dt=DT)
+    np.testing.assert_array_equal(s1.x_app, kept)  # a kept result does not move with the state
+    ctl.reset()
+    for a, b in zip(state, (ctl.x_app, ctl.x_cmd_prev, ctl.has_prev, ctl.energy.e_in, ctl.energy.e_out,
+                            ctl.energy.e_in_remote)):
+        assert a is b and not a.any()  # never rebound; reset zeroes in place
+    plant = VirtualSlave(2)
+    x, v = plant.x, plant.v
+    plant.step(VirtualSlaveParams(), A([1.0, 2.0]), np.zeros(2), DT)
+    assert plant.x is x and plant.v is v and v.tolist() == pytest.approx([5e-4, 1e-3])
+
+
+@kernel
+def _slave_loop(ticks, x_cmd, v_cmd, x_app, x_cmd_prev, has_prev, e_in, e_out, e_in_remote, x, v, f_c, w_s,
+                limited, x_ref, f_e, out):
+    for k in range(ticks):
+        wall_force_kernel(x, v, 0.01, 1200.0, 10.0, True, f_e)
+        slave_step_kernel(x_app, x_cmd_prev, has_prev, e_in, e_out, e_in_remote, x_cmd[k], v_cmd[k], x, v,
+                          2500.0, 40.0, True, 0.05, 200.0, 0.05, 1e-3, 1.0, f_c, w_s, limited, x_ref)
+        out[k, 0] = f_c[0]
+        out[k, 1] = w_s[0]
+        out[k, 2] = limited[0]
+        out[k, 3] = x_ref[0]
+        out[k, 4] = f_e[0]
+        plant_step_kernel(x, v, f_c, f_e, 2.0, 0.0, 1e-3)
+        out[k, 5] = x[0]
+
+
+def test_kernels_run_inside_one_compiled_loop_as_the_wrappers() -> None:
+    # the offline lockstep calls the kernels from compiled code: the same numbers as the objects
+    rng = np.random.default_rng(3)
+    ticks = 400
+    x_cmd = np.cumsum(rng.uniform(-0.5e-3, 1.5e-3, (ticks, 1)), axis=0)
+    v_cmd = rng.uniform(-0.5, 0.5, (ticks, 1))
+    p = SlaveControllerParams(kp_N_m=2500.0, kd_Ns_m=40.0, tdpa=True, e0_J=0.05, force_limit_N=200.0,
+                              catchup_velocity_m_s=0.05)
+    wall, plant_p = VirtualWallParams(position_m=0.01, stiffness_N_m=1200.0, damping_Ns_m=10.0), VirtualSlaveParams()
+    ctl, plant = SlaveController(1), VirtualSlave(1)
+    ctl.energy.receive(A([0.2]))  # some master energy: the slave reaches the wall, the PC still limits
+    ref = np.zeros((ticks, 6))
+    for k in range(ticks):
+        f_e = wall_force(wall, plant.x, plant.v)
+        s = ctl.step(p, x_cmd=x_cmd[k], v_cmd=v_cmd[k], x_s=plant.x, v_s=plant.v, dt=1e-3)
+        ref[k, :5] = s.f_c[0], s.w_s[0], float(s.limited[0]), s.x_ref[0], f_e[0]
+        plant.step(plant_p, s.f_c, f_e, 1e-3)
+        ref[k, 5] = plant.x[0]
+    z = [np.zeros(1) for _ in range(13)]
+    z[5][0] = 0.2  # e_in_remote
+    out = np.zeros((ticks, 6))
+    _slave_loop(ticks, x_cmd, v_cmd, *z, out)
+    np.testing.assert_array_equal(out, ref)
+    assert ref[:, 2].any() and (ref[:, 4] > 0.0).any()  # the PC and the wall both acted

@@ -24,14 +24,17 @@ and the applied reference is x_cmd itself.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
 
-from lff_channel.tdpn import PortEnergyCounter
+from lff_channel.jit import kernel
+from lff_channel.tdpn import PortEnergyCounter, energy_account
 
 __all__ = [
+    "FOLLOW_TICKS",
     "SlaveParamError",
     "SlaveControllerParams",
     "SlaveController",
@@ -39,7 +42,10 @@ __all__ = [
     "VirtualSlaveParams",
     "VirtualWallParams",
     "VirtualSlave",
+    "plant_step_kernel",
+    "slave_step_kernel",
     "wall_force",
+    "wall_force_kernel",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -55,6 +61,22 @@ class SlaveParamError(ValueError):
 def _require(ok: bool, message: str) -> None:
     if not ok:
         raise SlaveParamError(message)
+
+
+@kernel
+def _fmax(a: float, b: float) -> float:
+    """np.maximum of two scalars (a NaN propagates)."""
+    if math.isnan(a) or a >= b:
+        return a
+    return b
+
+
+@kernel
+def _fmin(a: float, b: float) -> float:
+    """np.minimum of two scalars (a NaN propagates)."""
+    if math.isnan(a) or a <= b:
+        return a
+    return b
 
 
 @dataclass(frozen=True)
@@ -90,21 +112,105 @@ class SlaveStep:
     x_app: FloatArray  # applied position reference kept for the next tick (rate-bounded, PC-shifted) [m]
 
 
+@kernel
+def slave_step_kernel(
+    x_app: FloatArray, x_cmd_prev: FloatArray, has_prev: FloatArray,
+    e_in: FloatArray, e_out: FloatArray, e_in_remote: FloatArray,
+    x_cmd: FloatArray, v_cmd: FloatArray, x_s: FloatArray, v_s: FloatArray,
+    kp: float, kd: float, tdpa: bool, e0: float, force_limit: float, catchup_velocity: float,
+    dt: float, fade: float,
+    f_c: FloatArray, w_s: FloatArray, limited: FloatArray, x_ref: FloatArray,
+) -> None:
+    """One tick of the P-Fc slave with the slave side of the channel TDPA (see the module docstring).
+
+    State, updated in place: ``x_app`` the applied reference [m], ``x_cmd_prev`` the previous tick's
+    x_cmd [m], ``has_prev[0]`` 1.0 once a tick has run (0.0: this tick takes x_cmd as it is), the port's
+    cumulative energies ``e_in``, ``e_out`` [J] (booked) and ``e_in_remote`` (E_in^M received, read).
+    Inputs: ``x_cmd``, ``v_cmd`` delayed master position [m] and velocity [m/s], ``x_s``, ``v_s`` the
+    slave's [m], [m/s]; K_p ``kp`` [N/m], K_d ``kd`` [N s/m], ``tdpa`` slave PC on, ``e0`` initial
+    budget E0 [J], ``force_limit`` bound of |F_c| [N], ``catchup_velocity`` [m/s], ``dt`` [s], ``fade``
+    (0..1, scales the force before the PC and the booking). Outputs (written): ``f_c`` F_c [N],
+    ``w_s`` observer E_in^M + E0 - E_out^S after the booking [J], ``limited`` 1.0 where the PC reduced
+    the force, ``x_ref`` reference equivalent to the applied force [m]. No output may alias an input.
+    """
+    first = has_prev[0] == 0.0
+    c0 = catchup_velocity * dt
+    a_scale = FOLLOW_TICKS * dt
+    kp_ref = kp if kp > 0.0 else 1.0
+    for i in range(x_cmd.shape[0]):
+        # budget of the slave-side PC: max(E_in^M(received) - E_out^S + E0, 0)
+        budget = _fmax(e_in_remote[i] - e_out[i] + e0, 0.0)
+        xc = x_cmd[i]
+        if first:
+            x_des = xc
+        else:
+            # follow this tick's increment of x_cmd as far as v_cmd confirms it (up to FOLLOW_TICKS ticks of
+            # |v_cmd|: several packets delivered in one tick, a slave loop slower than the master's), then
+            # close the rest at the catch-up rate
+            x_prev = x_app[i]
+            inc = xc - x_cmd_prev[i]
+            a = abs(v_cmd[i]) * a_scale
+            u = _fmin(_fmax(inc, -a), a)
+            gap = xc - x_prev - u
+            c = c0
+            if tdpa:
+                # drift is paid off only inside the budget: full rate with E0 or more left, none when empty
+                if e0 > 0.0:
+                    c = c * (_fmin(budget, e0) / e0)
+                else:
+                    c = c * (1.0 if budget > 0.0 else 0.0)
+            # x_cmd itself where the bound does not act (bit-identical to the unbounded reference)
+            x_des = x_prev + u + _fmin(_fmax(gap, -c), c) if abs(gap) > c else xc
+        x_cmd_prev[i] = xc
+        damping = kd * (v_cmd[i] - v_s[i])
+        f = kp * (x_des - x_s[i]) + damping
+        f = _fmin(_fmax(f, -force_limit), force_limit)
+        if fade < 1.0:
+            f = f * _fmax(fade, 0.0)
+        xa = x_des
+        lim = 0.0
+        if tdpa:
+            vs = v_s[i]
+            if f * vs * dt > budget:  # the output energy this tick exceeds the budget
+                lim = 1.0
+                f = budget / (vs * dt)  # limited implies v_s != 0
+                if kp > 0.0:
+                    # limited implies f_c != 0 before the PC, so fade > 0: the unfaded allowed force
+                    f_unfaded = f / fade if fade < 1.0 else f
+                    xa = x_s[i] + (f_unfaded - damping) / kp
+        x_app[i] = xa
+        f_c[i] = f
+        limited[i] = lim
+        x_ref[i] = x_s[i] + (f - damping) / kp_ref
+        w_s[i] = -f * v_s[i]  # power into the channel at the slave port: -F_c V_s (booked below)
+    has_prev[0] = 1.0
+    energy_account(e_in, e_out, w_s, dt)
+    for i in range(x_cmd.shape[0]):
+        w_s[i] = e_in_remote[i] - e_out[i] + e0
+
+
 @dataclass
 class SlaveController:
+    """P-Fc slave controller with the slave-side channel PC. The state arrays (``x_app``, the energy
+    counter's) are live, updated in place by :func:`slave_step_kernel`; :meth:`step` returns copies."""
+
     n_dof: int
     energy: PortEnergyCounter = field(init=False)
-    # applied position reference; None until the first step (which takes x_cmd as it is)
-    x_app: FloatArray | None = field(init=False, default=None)
-    _x_cmd_prev: FloatArray | None = field(init=False, default=None, repr=False)
+    # applied position reference [m] (meaningful once ``has_prev[0]`` is 1: the first step takes x_cmd as it is)
+    x_app: FloatArray = field(init=False)
+    x_cmd_prev: FloatArray = field(init=False, repr=False)
+    has_prev: FloatArray = field(init=False, repr=False)  # 1-element flag, 0.0 or 1.0
 
     def __post_init__(self) -> None:
         self.energy = PortEnergyCounter(self.n_dof)
+        self.x_app = np.zeros(self.n_dof)
+        self.x_cmd_prev = np.zeros(self.n_dof)
+        self.has_prev = np.zeros(1)
 
     def reset(self) -> None:
         self.energy.reset()
-        self.x_app = None
-        self._x_cmd_prev = None
+        for a in (self.x_app, self.x_cmd_prev, self.has_prev):
+            a[:] = 0.0
 
     def receive_master_energy(self, params: SlaveControllerParams, e_in_master: FloatArray, now_s: float) -> None:
         """Take the master's E_in^M from a received packet (bogus growth beyond the power bound is ignored)."""
@@ -127,52 +233,21 @@ class SlaveController:
         The applied reference x_app moves toward ``x_cmd`` by at most (|v_cmd| + catch-up velocity) dt
         (exactly ``x_cmd`` when that bound does not act); a tick the PC limits stores the reference
         equivalent to the allowed (unfaded) force, so the shift persists instead of the full error
-        returning next tick."""
-        x_prev = self.x_app
-        budget = np.maximum(self.energy.observer() + params.e0_J, 0.0) if params.tdpa else None
-        if x_prev is None:
-            x_des = x_cmd
-        else:
-            # follow this tick's increment of x_cmd as far as v_cmd confirms it (up to FOLLOW_TICKS ticks of
-            # |v_cmd|: several packets delivered in one tick, a slave loop slower than the master's), then
-            # close the rest at the catch-up rate
-            inc = x_cmd - self._x_cmd_prev
-            a = np.abs(v_cmd) * (FOLLOW_TICKS * dt)
-            u = np.minimum(np.maximum(inc, -a), a)
-            gap = x_cmd - x_prev - u
-            c = params.catchup_velocity_m_s * dt
-            if budget is not None:
-                # drift is paid off only inside the budget: full rate with E0 or more left, none when empty
-                c = c * (np.minimum(budget, params.e0_J) / params.e0_J if params.e0_J > 0.0 else (budget > 0.0))
-            bound = np.abs(gap) > c
-            # x_cmd itself where the bound does not act (bit-identical to the unbounded reference)
-            x_des = np.where(bound, x_prev + u + np.clip(gap, -c, c), x_cmd) if True in bound.tolist() else x_cmd
-        self._x_cmd_prev = np.array(x_cmd, dtype=np.float64)
-        damping = params.kd_Ns_m * (v_cmd - v_s)
-        f_c = params.kp_N_m * (x_des - x_s) + damping
-        f_c = np.minimum(np.maximum(f_c, -params.force_limit_N), params.force_limit_N)
-        if fade < 1.0:
-            f_c = f_c * max(fade, 0.0)
-        x_app = x_des
-        if budget is not None:
-            out_J = f_c * v_s * dt
-            limited = out_J > budget
-            if True in limited.tolist():  # (the where's are the same f_c when nothing is limited)
-                safe_v = np.where(limited, v_s, 1.0)  # limited implies v_s != 0
-                f_c = np.where(limited, budget / (safe_v * dt), f_c)
-                if params.kp_N_m > 0.0:
-                    # limited implies f_c != 0 before the PC, so fade > 0: the unfaded allowed force
-                    f_unfaded = f_c / fade if fade < 1.0 else f_c
-                    x_app = np.where(limited, x_s + (f_unfaded - damping) / params.kp_N_m, x_des)
-        else:
-            limited = np.zeros(self.n_dof, dtype=bool)
-        self.x_app = np.array(x_app, dtype=np.float64)
-        # power into the channel at the slave port: -F_c V_s
-        self.energy.account(-f_c * v_s, dt)
-        kp = params.kp_N_m if params.kp_N_m > 0.0 else 1.0
-        x_ref = x_s + (f_c - damping) / kp
-        return SlaveStep(f_c=f_c, w_s=self.energy.observer() + params.e0_J, limited=limited, x_ref=x_ref,
-                         x_app=self.x_app)
+        returning next tick. The returned arrays are new (not the controller's state)."""
+        n = self.n_dof
+        args = [np.ascontiguousarray(a, dtype=np.float64) for a in (x_cmd, v_cmd, x_s, v_s)]
+        for name, a in zip(("x_cmd", "v_cmd", "x_s", "v_s"), args):
+            if a.shape != (n,):
+                raise ValueError(f"{name} must have shape ({n},), got {a.shape}")
+        f_c, w_s, limited, x_ref = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+        e = self.energy
+        slave_step_kernel(
+            self.x_app, self.x_cmd_prev, self.has_prev, e.e_in, e.e_out, e.e_in_remote, *args,
+            float(params.kp_N_m), float(params.kd_Ns_m), bool(params.tdpa), float(params.e0_J),
+            float(params.force_limit_N), float(params.catchup_velocity_m_s), float(dt), float(fade),
+            f_c, w_s, limited, x_ref,
+        )
+        return SlaveStep(f_c=f_c, w_s=w_s, limited=limited > 0.0, x_ref=x_ref, x_app=self.x_app.copy())
 
 
 @dataclass(frozen=True)
@@ -199,19 +274,49 @@ class VirtualWallParams:
         _require(self.damping_Ns_m >= 0.0, f"wall damping must be >= 0, got {self.damping_Ns_m}")
 
 
+@kernel
+def wall_force_kernel(x_s: FloatArray, v_s: FloatArray, position: float, stiffness: float, damping: float,
+                      enabled: bool, f_e: FloatArray) -> None:
+    """Force the slave applies to the wall into ``f_e`` [N]: on axis 0, F_e = max(k pen + b V_s, 0) while
+    pen = x_s - ``position`` [m] > 0 (``stiffness`` k [N/m], ``damping`` b [N s/m]), else 0; 0 on the
+    other axes and when not ``enabled``."""
+    for i in range(f_e.shape[0]):
+        f_e[i] = 0.0
+    if enabled:
+        pen = x_s[0] - position
+        if pen > 0.0:
+            f_e[0] = _fmax(stiffness * pen + damping * v_s[0], 0.0)
+
+
 def wall_force(params: VirtualWallParams, x_s: FloatArray, v_s: FloatArray) -> FloatArray:
-    """Force the slave applies to the wall, F_e >= 0 on axis 0 (+ when pushing into the wall)."""
-    f_e = np.zeros(x_s.shape, x_s.dtype)
-    if params.enabled:
-        pen = x_s[..., 0] - params.position_m
-        f = params.stiffness_N_m * pen + params.damping_Ns_m * v_s[..., 0]
-        f_e[..., 0] = np.where(pen > 0.0, np.maximum(f, 0.0), 0.0)
+    """Force the slave applies to the wall, F_e >= 0 on axis 0 (+ when pushing into the wall), a new
+    array shaped like ``x_s`` (one vector of n axes)."""
+    x = np.ascontiguousarray(x_s, dtype=np.float64)
+    v = np.ascontiguousarray(v_s, dtype=np.float64)
+    if x.ndim != 1 or v.shape != x.shape:
+        raise ValueError(f"x_s and v_s must be vectors of the same shape, got {x.shape} and {v.shape}")
+    f_e = np.empty(x.shape)
+    wall_force_kernel(x, v, float(params.position_m), float(params.stiffness_N_m), float(params.damping_Ns_m),
+                      bool(params.enabled), f_e)
     return f_e
+
+
+@kernel
+def plant_step_kernel(x: FloatArray, v: FloatArray, f_c: FloatArray, f_e: FloatArray, mass: float, damping: float,
+                      dt: float) -> None:
+    """One tick of the virtual slave mass, M_s dV_s/dt = F_c - F_e - b_s V_s, semi-implicit Euler (x uses
+    the new v). ``x`` [m] and ``v`` [m/s] updated in place; ``f_c``, ``f_e`` [N]; ``mass`` M_s [kg],
+    ``damping`` b_s [N s/m], ``dt`` [s]."""
+    for i in range(x.shape[0]):
+        a = (f_c[i] - f_e[i] - damping * v[i]) / mass
+        v[i] = v[i] + a * dt
+        x[i] = x[i] + v[i] * dt
 
 
 @dataclass
 class VirtualSlave:
-    """Virtual slave mass: M_s dV_s/dt = F_c - F_e - b_s V_s (semi-implicit Euler)."""
+    """Virtual slave mass: M_s dV_s/dt = F_c - F_e - b_s V_s (semi-implicit Euler). ``x`` and ``v`` are
+    live, updated in place by :meth:`step` (copy one to keep a value across a step)."""
 
     n_dof: int
     x: FloatArray = field(init=False)
@@ -222,6 +327,9 @@ class VirtualSlave:
         self.v = np.zeros(self.n_dof)
 
     def step(self, params: VirtualSlaveParams, f_c: FloatArray, f_e: FloatArray, dt: float) -> None:
-        a = (f_c - f_e - params.damping_Ns_m * self.v) / params.mass_kg
-        self.v = self.v + a * dt
-        self.x = self.x + self.v * dt
+        n = self.n_dof
+        fc = np.ascontiguousarray(f_c, dtype=np.float64)
+        fe = np.ascontiguousarray(f_e, dtype=np.float64)
+        if fc.shape != (n,) or fe.shape != (n,):
+            raise ValueError(f"f_c and f_e must have shape ({n},), got {fc.shape} and {fe.shape}")
+        plant_step_kernel(self.x, self.v, fc, fe, float(params.mass_kg), float(params.damping_Ns_m), float(dt))

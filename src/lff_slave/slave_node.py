@@ -211,7 +211,8 @@ class SlaveNode(ControlNode, Node):
             self._x_hw = self._x_hw + v_s * dt
             x_s, f_e = self._x_hw, self._robot_f
         else:
-            x_s, v_s = self.plant.x, self.plant.v
+            # copies: the plant's arrays are updated in place by plant.step below, and these are kept in _last
+            x_s, v_s = self.plant.x.copy(), self.plant.v.copy()
             f_e = wall_force(cfg.wall, x_s, v_s)
         ss = self.controller.step(cfg.controller, x_cmd=x_cmd, v_cmd=v_cmd, x_s=x_s, v_s=v_s, dt=dt, fade=out.fade)
         f_c = ss.f_c
