@@ -15,6 +15,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from lff_channel.jit import kernel
 from lff_master.core.device_sim import (
     DeviceModelError,
     DeviceSim,
@@ -23,7 +24,10 @@ from lff_master.core.device_sim import (
     OperatorParams,
     Trajectory,
     TrajectorySegment,
+    device_sense_kernel,
+    device_step_kernel,
     paper_trajectory,
+    trajectory_desired_kernel,
 )
 
 DT = 1e-3
@@ -180,3 +184,59 @@ def test_trajectory_durations_and_bounds() -> None:
 def test_invalid_device_parameters(cls, kwargs) -> None:
     with pytest.raises(DeviceModelError):
         cls(**kwargs)
+
+
+# ------------------------------------------------------------------------------ kernels and live state
+def test_sensor_noise_is_numpys_stream_and_state_is_in_place() -> None:
+    sim = DeviceSim(3, sensor=FTSensorParams(noise_std_N=0.3, bias_N=0.5, seed=7))
+    x, v, f_h = sim.x, sim.v, sim.f_h_true
+    sim.step(0.01, 0.1, A([1.0, -2.0, 3.0]), DT)
+    assert sim.x is x and sim.v is v and sim.f_h_true is f_h  # updated in place, never rebound
+    twin = np.random.default_rng(7)
+    for _ in range(50):
+        f, vel = sim.sense()
+        expected = sim.f_h_true.copy()
+        expected[0] += 0.5
+        np.testing.assert_array_equal(f, expected + twin.normal(0.0, 0.3, 3))  # rng.normal(0, std, n), drawn per axis
+        assert f is not sim.f_h_true and vel is not sim.v
+
+
+def test_trajectory_segment_table() -> None:
+    np.testing.assert_array_equal(TRAJ.segment_table, [[0.5, 2.0, 0.1, 0.5]])
+    assert TRAJ.segment_table is TRAJ.segment_table  # packed once
+    assert Trajectory(()).segment_table.shape == (0, 4) and Trajectory(()).desired(3.0) == (0.0, 0.0)
+    assert TRAJ == Trajectory(segments=(SEG,), start_rest_s=0.5, offset_m=0.05)  # still a plain frozen value
+    assert hash(TRAJ) == hash(Trajectory(segments=(SEG,), start_rest_s=0.5, offset_m=0.05))
+
+
+@kernel
+def _device_loop(ticks, segments, u, x, v, f_h_true, rng, f_meas, out):
+    for k in range(ticks):
+        x_d, dx_d = trajectory_desired_kernel(segments, 0.5, 0.0, k * 1e-3)
+        device_sense_kernel(f_h_true, 0.2, 0.1, rng, f_meas)
+        out[k, 0] = x_d
+        out[k, 1] = dx_d
+        out[k, 2] = f_meas[0]
+        out[k, 3] = f_meas[1]
+        device_step_kernel(x, v, f_h_true, x_d, dx_d, u[k], 1e-3, 4.0, 2.0, 2.0, 0.005, 0.5, 300.0, 3.0)
+        out[k, 4] = x[0]
+        out[k, 5] = f_h_true[0]
+
+
+def test_kernels_run_inside_one_compiled_loop_as_the_wrappers() -> None:
+    traj = paper_trajectory()
+    ticks = 3000
+    u = np.random.default_rng(2).uniform(-5.0, 5.0, (ticks, 2))
+    sim = DeviceSim(2, HapticDeviceParams(), OperatorParams(), FTSensorParams(noise_std_N=0.1, bias_N=0.2, seed=4))
+    ref = np.zeros((ticks, 6))
+    for k in range(ticks):
+        x_d, dx_d = traj.desired(k * 1e-3)
+        f, _ = sim.sense()
+        ref[k, :4] = x_d, dx_d, f[0], f[1]
+        sim.step(x_d, dx_d, u[k], 1e-3)
+        ref[k, 4:] = sim.x[0], sim.f_h_true[0]
+    out = np.zeros((ticks, 6))
+    z = [np.zeros(2) for _ in range(3)]
+    _device_loop(ticks, traj.segment_table, u, *z, np.random.default_rng(4), np.zeros(2), out)
+    np.testing.assert_array_equal(out, ref)
+    assert (ref[:, 1] != 0.0).any()

@@ -15,9 +15,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import NDArray
+
+from lff_channel.jit import kernel
 
 __all__ = [
     "DeviceModelError",
@@ -28,6 +31,10 @@ __all__ = [
     "Trajectory",
     "paper_trajectory",
     "DeviceSim",
+    "device_sense_kernel",
+    "device_step_kernel",
+    "sensor_bias_kernel",
+    "trajectory_desired_kernel",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -104,11 +111,43 @@ class TrajectorySegment:
         return self.cycles / self.frequency_hz + self.rest_s
 
 
+@kernel
+def trajectory_desired_kernel(segments: FloatArray, start_rest_s: float, offset_m: float,
+                              t: float) -> tuple[float, float]:
+    """x_d(t) [m] and dx_d/dt [m/s] of a trajectory: ``start_rest_s`` [s] at ``offset_m`` [m], then the
+    segments, one row each of ``segments`` (m, 4): frequency_hz, cycles, amplitude_m, rest_s (see
+    :class:`TrajectorySegment`); the offset after the end."""
+    tau = t - start_rest_s
+    if tau < 0.0:
+        return offset_m, 0.0
+    for k in range(segments.shape[0]):
+        frequency, cycles, amplitude, rest = segments[k, 0], segments[k, 1], segments[k, 2], segments[k, 3]
+        stroke = cycles / frequency
+        if tau < stroke:
+            w = 2.0 * math.pi * frequency
+            return (
+                offset_m + 0.5 * amplitude * (1.0 - math.cos(w * tau)),
+                0.5 * amplitude * w * math.sin(w * tau),
+            )
+        tau -= cycles / frequency + rest
+        if tau < 0.0:
+            return offset_m, 0.0
+    return offset_m, 0.0
+
+
 @dataclass(frozen=True)
 class Trajectory:
     segments: tuple[TrajectorySegment, ...]
     start_rest_s: float = 0.5
     offset_m: float = 0.0
+
+    @cached_property
+    def segment_table(self) -> FloatArray:
+        """The segments packed for :func:`trajectory_desired_kernel`, (m, 4) float64: frequency_hz,
+        cycles, amplitude_m, rest_s per row (computed once; do not modify)."""
+        table = np.array([[s.frequency_hz, s.cycles, s.amplitude_m, s.rest_s] for s in self.segments],
+                         dtype=np.float64).reshape(len(self.segments), 4)
+        return np.ascontiguousarray(table)
 
     @property
     def duration_s(self) -> float:
@@ -124,21 +163,9 @@ class Trajectory:
 
     def desired(self, t: float) -> tuple[float, float]:
         """x_d(t) [m] and dx_d/dt [m/s]."""
-        tau = t - self.start_rest_s
-        if tau < 0.0:
-            return self.offset_m, 0.0
-        for seg in self.segments:
-            stroke = seg.cycles / seg.frequency_hz
-            if tau < stroke:
-                w = 2.0 * math.pi * seg.frequency_hz
-                return (
-                    self.offset_m + 0.5 * seg.amplitude_m * (1.0 - math.cos(w * tau)),
-                    0.5 * seg.amplitude_m * w * math.sin(w * tau),
-                )
-            tau -= seg.duration_s
-            if tau < 0.0:
-                return self.offset_m, 0.0
-        return self.offset_m, 0.0
+        x_d, dx_d = trajectory_desired_kernel(self.segment_table, float(self.start_rest_s), float(self.offset_m),
+                                              float(t))
+        return float(x_d), float(dx_d)
 
 
 def paper_trajectory(
@@ -154,9 +181,54 @@ def paper_trajectory(
     )
 
 
+@kernel
+def sensor_bias_kernel(f_h_true: FloatArray, bias_N: float, f_meas: FloatArray) -> None:
+    """The noise-free handle sensor reading into ``f_meas`` [N]: ``f_h_true`` [N] + ``bias_N`` on axis 0."""
+    for i in range(f_h_true.shape[0]):
+        f_meas[i] = f_h_true[i]
+    f_meas[0] += bias_N
+
+
+@kernel
+def device_sense_kernel(f_h_true: FloatArray, bias_N: float, noise_std_N: float, rng: np.random.Generator,
+                        f_meas: FloatArray) -> None:
+    """The handle sensor's reading of the interaction force ``f_h_true`` [N] into ``f_meas`` [N]: + ``bias_N``
+    on axis 0, + white Gaussian noise of ``noise_std_N`` [N] per axis (one draw of ``rng`` per axis in axis
+    order when > 0, none otherwise: the stream of ``rng.normal(0, noise_std_N, n)``)."""
+    sensor_bias_kernel(f_h_true, bias_N, f_meas)
+    if noise_std_N > 0.0:
+        for i in range(f_meas.shape[0]):
+            f_meas[i] = f_meas[i] + rng.normal(0.0, noise_std_N)
+
+
+@kernel
+def device_step_kernel(x: FloatArray, v: FloatArray, f_h_true: FloatArray, x_d: float, dx_d: float, u: FloatArray,
+                       dt: float, mass: float, damping: float, coulomb: float, v_smooth: float,
+                       hand_mass: float, kp_hand: float, kd_hand: float) -> None:
+    """One tick of device + hand (eq. 6 with the operator model), the command ``u`` [N] held, semi-implicit
+    Euler. The hand's PD muscle pulls axis 0 toward ``x_d`` [m], ``dx_d`` [m/s] and holds the other axes at
+    rest: F_mus = K_h (x_d - x) + B_h (dx_d - V) (``kp_hand`` [N/m], ``kd_hand`` [N s/m]); hand (``hand_mass``
+    m_h [kg]) rigidly on the handle: (M + m_h) a = F_mus + u - B V - mu tanh(V / v_s) (``mass`` M [kg],
+    ``damping`` B [N s/m], ``coulomb`` mu [N], ``v_smooth`` v_s [m/s]); F_h = F_mus - m_h a. Updated in
+    place: ``x`` [m], ``v`` [m/s], ``f_h_true`` [N] (the interaction force of this tick)."""
+    m_total = mass + hand_mass
+    for i in range(x.shape[0]):
+        vi = v[i]
+        f_mus = -kp_hand * x[i] - kd_hand * vi
+        if i == 0:
+            f_mus += kp_hand * x_d + kd_hand * dx_d
+        a = (f_mus + u[i] - damping * vi - coulomb * math.tanh(vi / v_smooth)) / m_total
+        f_h_true[i] = f_mus - hand_mass * a
+        v[i] = vi + a * dt
+        x[i] = x[i] + v[i] * dt
+
+
 @dataclass
 class DeviceSim:
-    """Haptic device + operator + handle F/T sensor, ``n_dof`` axes (the operator moves axis 0)."""
+    """Haptic device + operator + handle F/T sensor, ``n_dof`` axes (the operator moves axis 0).
+
+    ``x``, ``v`` and ``f_h_true`` are live, updated in place by :meth:`step` (copy one to keep a value
+    across a step); :meth:`sense` returns new arrays."""
 
     n_dof: int
     device: HapticDeviceParams = field(default_factory=HapticDeviceParams)
@@ -174,21 +246,24 @@ class DeviceSim:
         self._rng = np.random.default_rng(self.sensor.seed)
 
     def sense(self) -> tuple[FloatArray, FloatArray]:
-        """(F_h as the handle sensor reads it [N], V_m [m/s]) at the start of the tick."""
-        f = self.f_h_true.copy()
-        f[0] += self.sensor.bias_N
-        if self.sensor.noise_std_N > 0.0:
-            f = f + self._rng.normal(0.0, self.sensor.noise_std_N, self.n_dof)
+        """(F_h as the handle sensor reads it [N], V_m [m/s]) at the start of the tick (new arrays)."""
+        f = np.empty(self.n_dof)
+        std = float(self.sensor.noise_std_N)
+        if std > 0.0:
+            device_sense_kernel(self.f_h_true, float(self.sensor.bias_N), std, self._rng, f)
+        else:  # the same reading without passing the generator (unboxing one costs ~7 us per call)
+            sensor_bias_kernel(self.f_h_true, float(self.sensor.bias_N), f)
         return f, self.v.copy()
 
     def step(self, x_d: float, dx_d: float, u: FloatArray, dt: float) -> None:
         """Integrate one tick with the actuator command ``u`` held (semi-implicit Euler)."""
         op, dev = self.operator, self.device
-        # the hand follows x_d on axis 0 and holds the other axes at rest
-        f_mus = -op.kp_N_m * self.x - op.kd_Ns_m * self.v
-        f_mus[0] += op.kp_N_m * x_d + op.kd_Ns_m * dx_d
+        uu = np.ascontiguousarray(u, dtype=np.float64)
+        if uu.shape != (self.n_dof,):
+            raise ValueError(f"u must have shape ({self.n_dof},), got {uu.shape}")
+        # the hand follows x_d on axis 0 and holds the other axes at rest;
         # hand rigidly on the handle: (M + m_h) a = F_mus + u - B V - F_mu
-        a = (f_mus + u - dev.damping_Ns_m * self.v - dev.friction(self.v)) / (dev.mass_kg + op.hand_mass_kg)
-        self.f_h_true = f_mus - op.hand_mass_kg * a
-        self.v = self.v + a * dt
-        self.x = self.x + self.v * dt
+        device_step_kernel(self.x, self.v, self.f_h_true, float(x_d), float(dx_d), uu, float(dt),
+                           float(dev.mass_kg), float(dev.damping_Ns_m), float(dev.coulomb_N),
+                           float(dev.coulomb_v_smooth_m_s), float(op.hand_mass_kg), float(op.kp_N_m),
+                           float(op.kd_Ns_m))
