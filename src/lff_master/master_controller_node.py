@@ -46,6 +46,7 @@ from lff_channel.ros_params import ParamSnapshot, Snapshot
 from lff_interfaces.msg import MasterState, PortEnergy
 
 from .core.controller import MasterController, MasterInputs, MasterParams
+from .core.controller import warm_up as warm_up_kernels
 from .core.safety import InputValidator, SafetyParams, SafetySupervisor, SeqWindow
 from .params import MASTER_CONTROLLER_PARAMS, master_params_from_values, safety_params_from_values
 
@@ -103,6 +104,7 @@ class MasterControllerNode(ControlNode, Node):
         cfg = self._params.current.built
         n = self.n_dof
         self.controller = MasterController(n, self.dt)
+        warm_up_kernels(n)  # compiled (or loaded from the cache) here, not in the first control tick
         self._frame_id = str(v["frame_id"])
         self._command_frame = str(v["command_frame_id"])
 

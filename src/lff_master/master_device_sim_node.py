@@ -42,6 +42,7 @@ from lff_channel.ros_params import ParamSnapshot, Snapshot
 from lff_interfaces.msg import OperatorTarget
 
 from .core.device_sim import DeviceSim, FTSensorParams, HapticDeviceParams, OperatorParams, Trajectory
+from .core.device_sim import warm_up as warm_up_kernels
 from .core.safety import InputValidator
 from .params import MASTER_DEVICE_SIM_PARAMS, device_models_from_values, trajectory_from_values
 
@@ -97,6 +98,7 @@ class MasterDeviceSimNode(ControlNode, Node):
         self._autostart = bool(v["trajectory.autostart"])
         self._start_delay_ticks = int(round(float(v["trajectory.start_delay"]) * self.rate_hz))
         self.sim = DeviceSim(n, cfg.device, cfg.operator, cfg.sensor)
+        warm_up_kernels(n)  # compiled (or loaded from the cache) here, not in the first control tick
 
         self._cmd_val = InputValidator("force_command", n, limit=cfg.command_max_abs,
                                        frame_id=str(v["command_frame_id"]))

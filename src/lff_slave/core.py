@@ -46,6 +46,7 @@ __all__ = [
     "slave_step_kernel",
     "wall_force",
     "wall_force_kernel",
+    "warm_up",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -333,3 +334,14 @@ class VirtualSlave:
         if fc.shape != (n,) or fe.shape != (n,):
             raise ValueError(f"f_c and f_e must have shape ({n},), got {fc.shape} and {fe.shape}")
         plant_step_kernel(self.x, self.v, fc, fe, float(params.mass_kg), float(params.damping_Ns_m), float(dt))
+
+
+def warm_up(n_dof: int) -> None:
+    """Compile the slave's kernels for the node's call types, or load them from the on-disk cache, on
+    throwaway objects: the slave node calls this before its timer starts."""
+    ctl, plant, zero = SlaveController(n_dof), VirtualSlave(n_dof), np.zeros(n_dof)
+    params = SlaveControllerParams()
+    ctl.receive_master_energy(params, zero.copy(), 0.001)
+    for _ in range(2):
+        step = ctl.step(params, x_cmd=zero.copy(), v_cmd=zero.copy(), x_s=plant.x, v_s=plant.v, dt=0.001, fade=1.0)
+        plant.step(VirtualSlaveParams(), step.f_c, wall_force(VirtualWallParams(), plant.x, plant.v), 0.001)

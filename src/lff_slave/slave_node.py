@@ -39,6 +39,7 @@ from lff_interfaces.msg import PortEnergy, SlaveState
 from lff_master.core.safety import InputValidator, SafetyParams, SafetySupervisor, SeqWindow
 
 from .core import SlaveController, SlaveControllerParams, VirtualSlave, VirtualSlaveParams, VirtualWallParams, wall_force
+from .core import warm_up as warm_up_kernels
 from .params import SLAVE_PARAMS, slave_models_from_values, slave_safety_from_values
 
 __all__ = ["SlaveNode", "SlaveConfig", "build_slave_config", "TRACE_FIELDS", "main"]
@@ -95,6 +96,7 @@ class SlaveNode(ControlNode, Node):
         self.hardware = self.mode == "hardware"
         self.controller = SlaveController(n)
         self.plant = VirtualSlave(n)
+        warm_up_kernels(n)  # compiled (or loaded from the cache) here, not in the first control tick
         frame = str(v["frame_id"])
 
         self._val = {

@@ -36,7 +36,7 @@ from .passivity import GainPortState, PassivityParams, gain_port_kernel
 
 __all__ = [
     "MasterParamError", "MasterParams", "MasterInputs", "MasterStep", "MasterController", "master_step_kernel",
-    "N_MASTER_STATE", "N_MASTER_OUT",
+    "N_MASTER_STATE", "N_MASTER_OUT", "warm_up",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -393,3 +393,14 @@ class MasterController:
             e_out=out[O_E_OUT],
             pc_active=out[O_PC_ACTIVE] > 0.0,
         )
+
+
+def warm_up(n_dof: int) -> None:
+    """Compile :func:`master_step_kernel` and the energy check for the node's call types, or load them from
+    the on-disk cache, on a throwaway controller: a node calls this before its timer starts, so its first
+    control tick does not pay for it."""
+    ctl = MasterController(n_dof)
+    zero = np.zeros(n_dof)
+    ctl.step(MasterParams(), MasterInputs(zero.copy(), zero.copy(), zero.copy(), zero.copy(), zero.copy()))
+    ctl.step(MasterParams(), MasterInputs(None, zero.copy(), zero.copy(), zero.copy(), zero.copy(), fade=0.5))
+    ctl.channel.plausible(zero.copy(), 0.001, 1e4)

@@ -35,6 +35,7 @@ __all__ = [
     "device_step_kernel",
     "sensor_bias_kernel",
     "trajectory_desired_kernel",
+    "warm_up",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -267,3 +268,15 @@ class DeviceSim:
                            float(dev.mass_kg), float(dev.damping_Ns_m), float(dev.coulomb_N),
                            float(dev.coulomb_v_smooth_m_s), float(op.hand_mass_kg), float(op.kp_N_m),
                            float(op.kd_Ns_m))
+
+
+def warm_up(n_dof: int) -> None:
+    """Compile the device simulation's kernels (sensor with and without noise, device step, trajectory), or
+    load them from the on-disk cache, on a throwaway simulation: the device sim node calls this before its
+    timer starts."""
+    traj = paper_trajectory()
+    for noise in (0.0, 0.1):
+        sim = DeviceSim(n_dof, sensor=FTSensorParams(noise_std_N=noise))
+        sim.sense()
+        x_d, dx_d = traj.desired(1.0)
+        sim.step(x_d, dx_d, np.zeros(n_dof), 0.001)
