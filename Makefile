@@ -51,7 +51,7 @@ bench: setup
 
 # Build tree and caches; keeps .venv and results/.
 clean:
-	rm -rf $(BUILD_DIR) .pytest_cache .hypothesis
+	rm -rf $(BUILD_DIR) .pytest_cache .hypothesis "$${XDG_CACHE_HOME:-$$HOME/.cache}/lff"
 	find src test benchmarks -name __pycache__ -type d -prune -exec rm -rf {} + 2>/dev/null || true
 
 distclean: clean
