@@ -35,3 +35,11 @@ cases:
   extra_full_dissipation:
     description: "logistic alpha(F_e) with the naive full dissipation of eq. 5"
     master_controller: {gain.schedule: logistic, passivity.method: full}
+  extra_four_channel_tdpa:
+    description: "fig14 with the four-channel architecture (paper Fig. 2): C2 F_e + master coupling K_m 300 N/m, B_m 40 N s/m; slave C3 F_h, C3 1"
+    master_controller: {gain.schedule: logistic, passivity.method: tdpa, bilateral.architecture: four_channel}
+    slave: {controller.c3: 1.0}
+  extra_four_channel_model_based:
+    description: "fig13 with the four-channel architecture"
+    master_controller: {gain.schedule: logistic, passivity.method: model_based, bilateral.architecture: four_channel}
+    slave: {controller.c3: 1.0}

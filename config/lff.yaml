@@ -33,6 +33,9 @@ master_controller:
       gamma_release: 0.0                     # Passive force filter: release time constant of gamma (0 = off) [s]; 0..1
     bilateral:
       c2: 1.0                                # Environmental force feedback gain C2 (eq. 2) [1]; 0..10
+      architecture: p_fc                     # Bilateral controller: p_fc (F~_m = C2 F_c) or four_channel (paper Fig. 2: F~_m = C2 F_e + K_m (x_m - x_s) + B_m (V_m - V_s), delayed slave data; set slave controller.c3 too)
+      k_m: 300.0                             # Four-channel master position coupling K_m [N/m]; 0..100000
+      b_m: 40.0                              # Four-channel master velocity coupling B_m [N s/m]; 0..10000
       channel_tdpa: true                     # Master-side channel TDPA passivity controller on
       beta_max: 100000000.0                  # Cap of the channel PC damping beta, a numeric guard (its force beta V never exceeds |F~_m|) [N s/m]; 0..1e+12
     ft:
@@ -103,6 +106,7 @@ slave:
       tdpa: true                             # Slave-side channel TDPA passivity controller on
       e0: 0.05                               # Initial energy budget of the slave-side PC [J]; 0..10
       force_limit: 200.0                     # Bound of the slave coupling force [N]; 0.001..10000
+      c3: 0.0                                # Force feedforward gain C3 of the delayed operator force F_h (four-channel; 0 = P-Fc) [1]; 0..10
       catchup_velocity: 0.05                 # The applied position reference follows x_cmd at most this much faster than |v_cmd| (a burst or a jump of x_cmd becomes a ramp; drift left by the PC is paid off at this rate) [m/s]; 0.001..100
     plant:
       mass: 2.0                              # Virtual slave mass (sim mode) [kg]; 0.001..1000

@@ -250,11 +250,20 @@ def _offline(values_overrides: dict | None = None, delay_extra_s: float = 0.0) -
     return run_lockstep(values).metrics
 
 
+# the architectures of the bilateral controller: {node: {param: value}}, as bringup --set and lockstep overrides
+ARCHITECTURES = {
+    "p_fc": {},
+    "four_channel": {"master_controller": {"bilateral.architecture": "four_channel"}, "slave": {"controller.c3": 1.0}},
+}
+
+
 @needs_nodes
 @pytest.mark.slow
-def test_compose_sim_whole_trajectory_matches_lockstep(run, tmp_path: Path) -> None:
+@pytest.mark.parametrize("architecture", sorted(ARCHITECTURES))
+def test_compose_sim_whole_trajectory_matches_lockstep(run, tmp_path: Path, architecture: str) -> None:
     """The proposed method, composed, whole trajectory (~25 s): 1 kHz, stable contact, and the per-phase
-    RMSE of the live run within the band of offline lockstep runs.
+    RMSE of the live run within the band of offline lockstep runs; with the P-Fc reference and with the
+    four-channel architecture (paper Fig. 2).
 
     Tolerance: the live graph differs from lockstep only by real-time effects. Each direction of the loop
     crosses two extra DDS hops (~0.25 ms each, PLATFORM.md) and the nodes' 1 kHz ticks are not phase
@@ -264,7 +273,9 @@ def test_compose_sim_whole_trajectory_matches_lockstep(run, tmp_path: Path) -> N
     direction; the live RMSE must fall inside it, widened by 15 % of the nominal value plus 0.1 N for
     tick jitter (late ticks, the device integrating over a measured rather than a fixed dt).
     """
-    b = run("--compose", *_rt_args())
+    overrides = ARCHITECTURES[architecture]
+    sets = [a for node, params in overrides.items() for k, v in params.items() for a in ("--set", f"{node}.{k}={v}")]
+    b = run("--compose", *_rt_args(), *sets)
     rc = b.wait(180.0)
     assert rc == 0, b.stderr[-4000:]
     s = b.summary()
@@ -281,8 +292,8 @@ def test_compose_sim_whole_trajectory_matches_lockstep(run, tmp_path: Path) -> N
         assert node["late_fraction"] < 0.10, (name, node)
     assert m["stable"], m
     assert m["contact_episodes"] >= 1 and m["peak_fe_N"] > 5.0, m
-    nominal = _offline()
-    slow = _offline(delay_extra_s=3e-3)
+    nominal = _offline(overrides)
+    slow = _offline(overrides, delay_extra_s=3e-3)
     for key in ("rmse_free_N", "rmse_contact_N"):
         lo, hi = sorted((nominal[key], slow[key]))
         margin = 0.15 * nominal[key] + 0.1

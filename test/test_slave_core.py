@@ -344,7 +344,8 @@ def _slave_loop(ticks, x_cmd, v_cmd, x_app, x_cmd_prev, has_prev, e_in, e_out, e
     for k in range(ticks):
         wall_force_kernel(x, v, 0.01, 1200.0, 10.0, True, f_e)
         slave_step_kernel(x_app, x_cmd_prev, has_prev, e_in, e_out, e_in_remote, x_cmd[k], v_cmd[k], x, v,
-                          2500.0, 40.0, True, 0.05, 200.0, 0.05, 1e-3, 1.0, f_c, w_s, limited, x_ref)
+                          np.zeros(x.shape[0]), 2500.0, 40.0, True, 0.05, 200.0, 0.05, 0.0, 1e-3, 1.0, f_c, w_s,
+                          limited, x_ref)
         out[k, 0] = f_c[0]
         out[k, 1] = w_s[0]
         out[k, 2] = limited[0]

@@ -125,8 +125,8 @@ def _run_objects(steps: int, dt: float, mparams: Any, master: MasterController, 
     log = {k: np.zeros(steps) for k in SERIES}
     zero = np.zeros(n)
     # newest data received on each side (held between deliveries)
-    back_seq, f_c_rx, f_e_rx, e_s_rx, back_delay = -1, zero, zero, zero, 0.0
-    fwd_seq, x_cmd, v_cmd, fwd_delay = -1, zero, zero, 0.0
+    back_seq, f_c_rx, f_e_rx, e_s_rx, x_s_rx, v_s_rx, back_delay = -1, zero, zero, zero, zero, zero, 0.0
+    fwd_seq, x_cmd, v_cmd, f_h_cmd, fwd_delay = -1, zero, zero, zero, 0.0
     progress_every = max(1, steps // 20)
 
     for k in range(steps):
@@ -134,19 +134,21 @@ def _run_objects(steps: int, dt: float, mparams: Any, master: MasterController, 
         x_d, dx_d = traj.desired(t)
         f_h_meas, v_meas = device.sense()
         for pkt in bwd.pop_ready(t):
-            seq, f_c, f_e, e_in = pkt.payload
+            seq, f_c, f_e, e_in, x_s, v_s = pkt.payload
             if seq > back_seq:  # drop reordered older samples
-                back_seq, f_c_rx, f_e_rx, e_s_rx, back_delay = seq, f_c, f_e, e_in, pkt.delay
-        ms = master.step(mparams, MasterInputs(f_h_meas, v_meas, f_c_rx, f_e_rx, e_s_rx))
-        fwd.push(t, (k, ms.x_m, ms.v_m, ms.e_in))
+                back_seq, f_c_rx, f_e_rx, e_s_rx, x_s_rx, v_s_rx, back_delay = seq, f_c, f_e, e_in, x_s, v_s, pkt.delay
+        ms = master.step(mparams, MasterInputs(f_h_meas, v_meas, f_c_rx, f_e_rx, e_s_rx, x_s_received=x_s_rx,
+                                               v_s_received=v_s_rx))
+        fwd.push(t, (k, ms.x_m, ms.v_m, ms.e_in, ms.f_h))
         for pkt in fwd.pop_ready(t):
-            seq, xm, vm, e_in = pkt.payload
+            seq, xm, vm, e_in, f_h = pkt.payload
             if seq > fwd_seq:
-                fwd_seq, x_cmd, v_cmd, fwd_delay = seq, xm, vm, pkt.delay
+                fwd_seq, x_cmd, v_cmd, f_h_cmd, fwd_delay = seq, xm, vm, f_h, pkt.delay
                 slave.receive_master_energy(sparams, e_in, t)
         f_e_meas = wall_force(wall_p, plant.x, plant.v)
-        ss = slave.step(sparams, x_cmd=x_cmd, v_cmd=v_cmd, x_s=plant.x, v_s=plant.v, dt=dt)
-        bwd.push(t, (k, ss.f_c, f_e_meas, slave.energy.e_in.copy()))  # (e_in is the live state)
+        ss = slave.step(sparams, x_cmd=x_cmd, v_cmd=v_cmd, x_s=plant.x, v_s=plant.v, dt=dt, f_h_cmd=f_h_cmd)
+        # (the slave's energy and the plant's x, v are live state: copies travel)
+        bwd.push(t, (k, ss.f_c, f_e_meas, slave.energy.e_in.copy(), plant.x.copy(), plant.v.copy()))
 
         row = log
         row["t"][k] = t
@@ -194,18 +196,18 @@ def _run_compiled(steps: int, dt: float, mparams: Any, master: MasterController,
     slave_p = np.array([sparams.kp_N_m, sparams.kd_Ns_m, float(sparams.tdpa), sparams.e0_J, sparams.force_limit_N,
                         sparams.catchup_velocity_m_s, sparams.max_channel_power_W, plant_p.mass_kg,
                         plant_p.damping_Ns_m, wall_p.position_m, wall_p.stiffness_N_m, wall_p.damping_Ns_m,
-                        float(wall_p.enabled)], dtype=np.float64)
+                        float(wall_p.enabled), sparams.c3], dtype=np.float64)
     lines = []
-    for line in (fwd, bwd):
+    for line, rows in ((fwd, 4), (bwd, 5)):
         m = line.model
         heap_t, heap_seq, size = queue_arrays(steps)
         lines.append((np.array([m.delay_s, m.jitter_s, float(m.reorder), m.loss, m.spike_period_s, m.spike_duration_s,
                                 m.spike_delay_s], dtype=np.float64),
                       m.profile_times, m.profile_extras, line._rng, line._last_deliver, heap_t, heap_seq, size,
-                      np.zeros((steps, 3, n)), np.zeros(steps)))
-    # newest data received on each side, held between deliveries: rows f_c, f_e, e_in^S (master side) and
-    # x_cmd, v_cmd (slave side); hold: newest seq and delay per direction
-    rx = np.zeros((5, n))
+                      np.zeros((steps, rows, n)), np.zeros(steps)))
+    # newest data received on each side, held between deliveries: rows f_c, f_e, e_in^S, x_s, v_s (master
+    # side) and x_cmd, v_cmd, f_h (slave side); hold: newest seq and delay per direction
+    rx = np.zeros((8, n))
     hold = np.array([-1.0, 0.0, -1.0, 0.0])
     m_out = np.empty((N_MASTER_OUT, n))
     chunk = steps if progress is None else max(1, steps // 20)
@@ -227,14 +229,19 @@ def _run_compiled(steps: int, dt: float, mparams: Any, master: MasterController,
 @kernel
 def _send(line_p: FloatArray, profile_t: FloatArray, profile_d: FloatArray, rng: np.random.Generator,
           last_deliver: FloatArray, heap_t: FloatArray, heap_seq: Any, size: Any, payload: FloatArray,
-          t_deliver: FloatArray, k: int, t: float, a: FloatArray, b: FloatArray, c: FloatArray) -> None:
-    """Send packet ``k`` (rows a, b, c) at ``t`` through one direction (dropped packets are not queued)."""
+          t_deliver: FloatArray, k: int, t: float, a: FloatArray, b: FloatArray, c: FloatArray, d: FloatArray,
+          e: FloatArray) -> None:
+    """Send packet ``k`` (rows a, b, c, d and, with 5 payload rows, e) at ``t`` through one direction
+    (dropped packets are not queued)."""
     td = delivery_time_kernel(rng, t, line_p[0], line_p[1], line_p[2] != 0.0, line_p[3], profile_t, profile_d,
                               line_p[4], line_p[5], line_p[6], last_deliver)
     if not math.isnan(td):
         payload[k, 0, :] = a
         payload[k, 1, :] = b
         payload[k, 2, :] = c
+        payload[k, 3, :] = d
+        if payload.shape[1] > 4:
+            payload[k, 4, :] = e
         t_deliver[k] = td
         queue_push(heap_t, heap_seq, size, td, k)
 
@@ -268,13 +275,12 @@ def _lockstep_ticks(
                 break
             if seq > hold[0]:  # drop reordered older samples
                 hold[0], hold[1] = seq, b_t_deliver[seq] - seq * dt
-                rx[0, :] = b_payload[seq, 0]
-                rx[1, :] = b_payload[seq, 1]
-                rx[2, :] = b_payload[seq, 2]
+                for j in range(5):
+                    rx[j, :] = b_payload[seq, j]
         master_step_kernel(mp, m_state, m_flags, f_meas, True, v_meas, rx[0], True, rx[1], True, rx[2], True,
-                           1.0, 1.0, 1.0, 0.0, k == 0, t, dt, m_out)
+                           rx[3], True, rx[4], True, 1.0, 1.0, 1.0, 0.0, k == 0, t, dt, m_out)
         _send(f_p, f_prof_t, f_prof_d, f_rng, f_last, f_heap_t, f_heap_seq, f_size, f_payload, f_t_deliver, k, t,
-              m_out[O_X_M], m_out[O_V_M], m_out[O_E_IN])
+              m_out[O_X_M], m_out[O_V_M], m_out[O_E_IN], m_out[O_F_H], m_out[O_F_H])
         # master -> slave: the newest (x_m, v_m) delivered by now; every newer packet's E_in^M is taken
         while True:
             seq = queue_pop_ready(f_heap_t, f_heap_seq, f_size, t + READY_TOLERANCE_S)
@@ -282,14 +288,16 @@ def _lockstep_ticks(
                 break
             if seq > hold[2]:
                 hold[2], hold[3] = seq, f_t_deliver[seq] - seq * dt
-                rx[3, :] = f_payload[seq, 0]
-                rx[4, :] = f_payload[seq, 1]
+                rx[5, :] = f_payload[seq, 0]
+                rx[6, :] = f_payload[seq, 1]
+                rx[7, :] = f_payload[seq, 3]
                 energy_receive(s_e_in_remote, s_t_accepted, f_payload[seq, 2], t, sp[6])
         wall_force_kernel(p_x, p_v, sp[9], sp[10], sp[11], sp[12] != 0.0, f_e_meas)
-        slave_step_kernel(x_app, x_cmd_prev, has_prev, s_e_in, s_e_out, s_e_in_remote, rx[3], rx[4], p_x, p_v,
-                          sp[0], sp[1], sp[2] != 0.0, sp[3], sp[4], sp[5], dt, 1.0, f_c, w_s, limited, x_ref)
+        slave_step_kernel(x_app, x_cmd_prev, has_prev, s_e_in, s_e_out, s_e_in_remote, rx[5], rx[6], p_x, p_v,
+                          rx[7], sp[0], sp[1], sp[2] != 0.0, sp[3], sp[4], sp[5], sp[13], dt, 1.0, f_c, w_s, limited,
+                          x_ref)
         _send(b_p, b_prof_t, b_prof_d, b_rng, b_last, b_heap_t, b_heap_seq, b_size, b_payload, b_t_deliver, k, t,
-              f_c, f_e_meas, s_e_in)
+              f_c, f_e_meas, s_e_in, p_x, p_v)
         log[L_T, k] = t
         log[L_X_D, k] = x_d
         log[L_X_M, k] = dev_x[0]

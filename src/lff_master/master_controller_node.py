@@ -14,7 +14,7 @@ Per tick, exactly like the offline lockstep simulation (``lff_bringup.lockstep``
 
 Topics (absolute, remappable): subscribes ``/lff/master/ft_wrench`` (WrenchStamped, frame ``ft_frame_id``),
 ``/lff/master/device_twist`` (Twist in ``command_frame_id``), ``/lff/master/from_slave/{wrench, coupling_wrench,
-energy}``, ``/lff/estop``; publishes ``/lff/master/force_command``, ``/lff/master/to_slave/{twist, wrench,
+energy, twist}`` (the energy's position is x_s; x_s and the twist V_s feed the four-channel coupling), ``/lff/estop``; publishes ``/lff/master/force_command``, ``/lff/master/to_slave/{twist, wrench,
 energy}``, ``/lff/master/state``. Services ``~/estop``, ``~/reset``. See docs/nodes.md.
 """
 
@@ -63,6 +63,7 @@ TOPICS = {
     "slave_wrench": "/lff/master/from_slave/wrench",
     "slave_coupling": "/lff/master/from_slave/coupling_wrench",
     "slave_energy": "/lff/master/from_slave/energy",
+    "slave_twist": "/lff/master/from_slave/twist",
     "to_slave_twist": "/lff/master/to_slave/twist",
     "to_slave_wrench": "/lff/master/to_slave/wrench",
     "to_slave_energy": "/lff/master/to_slave/energy",
@@ -115,6 +116,7 @@ class MasterControllerNode(ControlNode, Node):
             "slave_wrench": InputValidator("slave wrench F_e", n),
             "slave_coupling": InputValidator("slave coupling F_c", n),
             "slave_energy": InputValidator("slave energy", n),
+            "slave_twist": InputValidator("slave twist V_s", n),
         }
         self._configure_validators(v, cfg)
         self.supervisor = SafetySupervisor(LOCAL_INPUTS, REMOTE_INPUTS, cfg.safety, remote_label="slave data")
@@ -131,6 +133,8 @@ class MasterControllerNode(ControlNode, Node):
         self._f_e = zero.copy()
         self._f_c = zero.copy()
         self._e_s = zero.copy()
+        self._x_s = zero.copy()  # delayed slave position and velocity (four-channel)
+        self._v_s = zero.copy()
         self._e_seq = SeqWindow(self.rate_hz)
         self._zero = zero
         self._last_step = None
@@ -161,12 +165,16 @@ class MasterControllerNode(ControlNode, Node):
         self._on_slave_coupling = sample_callback(self, "slave_coupling", "_f_c", parse_wrench_stamped)
         self._on_slave_energy = energy_callback(self, "slave_energy", self._e_seq, self._energy_plausible,
                                                 self._accept_energy)
+        # V_s of the four-channel coupling: validated, held, no watchdog of its own (the slave's wrench,
+        # coupling and energy streams carry the slave's liveness)
+        self._on_slave_twist = sample_callback(self, "slave_twist", "_v_s", parse_twist, stamped=False, feed=False)
         for key, mtype, cb in (
             ("ft", WrenchStamped, self._on_ft),
             ("twist", Twist, self._on_twist),
             ("slave_wrench", WrenchStamped, self._on_slave_wrench),
             ("slave_coupling", WrenchStamped, self._on_slave_coupling),
             ("slave_energy", PortEnergy, self._on_slave_energy),
+            ("slave_twist", Twist, self._on_slave_twist),
         ):
             self.create_subscription(mtype, TOPICS[key], cb, CONTROL_SUB_QOS, raw=True)
         self.estop = EstopInterface(self, self.supervisor)
@@ -174,7 +182,7 @@ class MasterControllerNode(ControlNode, Node):
         self._timer = self._steady_timer(self._tick)
         self.get_logger().info(
             f"master controller: {n} DoF at {self.rate_hz:g} Hz, schedule {cfg.master.schedule.kind}, "
-            f"passivity {cfg.master.passivity.method}, C2 {cfg.master.c2:g}; expecting F/T in frame "
+            f"passivity {cfg.master.passivity.method}, {cfg.master.architecture} C2 {cfg.master.c2:g}; expecting F/T in frame "
             f"{v['ft_frame_id']!r}; state {self._state_out.state} ({self._state_out.reason})"
         )
 
@@ -188,6 +196,7 @@ class MasterControllerNode(ControlNode, Node):
         self._val["slave_wrench"].configure(limit=f_slave, max_age_s=slave_age, frame_id=slave_frame)
         self._val["slave_coupling"].configure(limit=f_slave, max_age_s=slave_age, frame_id=slave_frame)
         self._val["slave_energy"].configure(max_age_s=slave_age, frame_id=slave_frame)
+        self._val["slave_twist"].configure(limit=float(v["safety.max_velocity"]))
 
     def _on_params_changed(self, old: Snapshot[MasterConfig], new: Snapshot[MasterConfig], changed: list[str]) -> None:
         self._configure_validators(new.values, new.built)
@@ -203,8 +212,12 @@ class MasterControllerNode(ControlNode, Node):
         p_max = self.params.master.max_channel_power_W
         return None if self.controller.channel.plausible(e_in, self.controller.time_s, p_max) else p_max
 
-    def _accept_energy(self, e_in: Any, _x: Any) -> None:
+    def _accept_energy(self, e_in: Any, x_s: Any) -> None:
         self._e_s = np.array(e_in)
+        # PortEnergy.position is the slave's x_s (four-channel coupling); a wrong length keeps the last one,
+        # the core rejects non-finite or absurd values
+        if len(x_s) == self.n_dof:
+            self._x_s = np.array(x_s)
 
     # ------------------------------------------------------------------ control tick
     def _tick(self) -> None:
@@ -230,7 +243,7 @@ class MasterControllerNode(ControlNode, Node):
                 MasterInputs(
                     f_h_raw, v_m, self._f_c, self._f_e, self._e_s,
                     fade=out.fade, slave_fade=out.slave_fade, alpha_scale=out.alpha_scale,
-                    extra_damping_Ns_m=out.extra_damping_Ns_m,
+                    extra_damping_Ns_m=out.extra_damping_Ns_m, x_s_received=self._x_s, v_s_received=self._v_s,
                 ),
                 self._stats.elapsed,  # periods since the last tick: x_m spans the time that passed
             )

@@ -8,7 +8,7 @@ from typing import Any
 
 from lff_channel.paramspec import ParamSpec
 
-from .core.controller import MasterParams
+from .core.controller import ARCHITECTURES, MasterParams
 from .core.device_sim import FTSensorParams, HapticDeviceParams, OperatorParams, Trajectory, paper_trajectory
 from .core.ft_conditioning import FTConditioningParams
 from .core.gain_schedule import SCHEDULES, GainScheduleParams
@@ -46,6 +46,9 @@ MASTER_CONTROLLER_PARAMS: list[ParamSpec] = COMMON + [
     ParamSpec("passivity.gamma_max", 1e5, "Cap of the injected damping gamma (the PC force gamma V stays bounded by |F_h - F~_m| plus the open debt, and by limits.force)", "N s/m", 0.0, 1e6),
     ParamSpec("passivity.gamma_release", 0.0, "Passive force filter: release time constant of gamma (0 = off)", "s", 0.0, 1.0),
     ParamSpec("bilateral.c2", 1.0, "Environmental force feedback gain C2 (eq. 2)", "1", 0.0, 10.0),
+    ParamSpec("bilateral.architecture", "p_fc", "Bilateral controller: p_fc (F~_m = C2 F_c, position-computed force) or four_channel (paper Fig. 2: F~_m = C2 F_e + K_m (x_m - x_s) + B_m (V_m - V_s), delayed slave data; the slave adds C3 F_h)", choices=ARCHITECTURES),
+    ParamSpec("bilateral.k_m", 300.0, "Four-channel master position coupling K_m to the delayed slave position", "N/m", 0.0, 1e5),
+    ParamSpec("bilateral.b_m", 40.0, "Four-channel master velocity coupling B_m to the delayed slave velocity", "N s/m", 0.0, 1e4),
     ParamSpec("bilateral.channel_tdpa", True, "Master-side channel TDPA passivity controller on"),
     ParamSpec("bilateral.beta_max", 1e8, "Cap of the channel PC damping beta (a numeric guard: its force beta V never exceeds |F~_m|, so beta grows as 1/|V| near reversals)", "N s/m", 0.0, 1e12),
     ParamSpec("ft.lowpass_hz", 0.0, "F/T first-order low-pass cutoff (0 = off)", "Hz", 0.0, 500.0),
@@ -132,6 +135,9 @@ def master_params_from_values(v: Mapping[str, Any]) -> MasterParams:
         ),
         c2=float(v["bilateral.c2"]),
         channel_tdpa=bool(v["bilateral.channel_tdpa"]),
+        architecture=str(v["bilateral.architecture"]),
+        k_m_N_m=float(v["bilateral.k_m"]),
+        b_m_Ns_m=float(v["bilateral.b_m"]),
         beta_max_Ns_m=float(v["bilateral.beta_max"]),
         alpha_rate_max_per_s=float(v["gain.alpha_rate_max"]),
         force_limit_N=float(v["limits.force"]),

@@ -94,6 +94,7 @@ class SlaveControllerParams:
     force_limit_N: float = 200.0
     max_channel_power_W: float = 1e4
     catchup_velocity_m_s: float = 0.05
+    c3: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("kp_N_m", "kd_Ns_m", "e0_J"):
@@ -102,6 +103,7 @@ class SlaveControllerParams:
         _require(self.force_limit_N > 0.0, f"force_limit_N must be > 0, got {self.force_limit_N}")
         v = self.catchup_velocity_m_s
         _require(bool(np.isfinite(v)) and v > 0.0, f"catchup_velocity_m_s must be finite and > 0, got {v}")
+        _require(bool(np.isfinite(self.c3)) and self.c3 >= 0.0, f"c3 must be finite and >= 0, got {self.c3}")
 
 
 @dataclass(frozen=True)
@@ -117,8 +119,8 @@ class SlaveStep:
 def slave_step_kernel(
     x_app: FloatArray, x_cmd_prev: FloatArray, has_prev: FloatArray,
     e_in: FloatArray, e_out: FloatArray, e_in_remote: FloatArray,
-    x_cmd: FloatArray, v_cmd: FloatArray, x_s: FloatArray, v_s: FloatArray,
-    kp: float, kd: float, tdpa: bool, e0: float, force_limit: float, catchup_velocity: float,
+    x_cmd: FloatArray, v_cmd: FloatArray, x_s: FloatArray, v_s: FloatArray, f_h_cmd: FloatArray,
+    kp: float, kd: float, tdpa: bool, e0: float, force_limit: float, catchup_velocity: float, c3: float,
     dt: float, fade: float,
     f_c: FloatArray, w_s: FloatArray, limited: FloatArray, x_ref: FloatArray,
 ) -> None:
@@ -128,8 +130,10 @@ def slave_step_kernel(
     x_cmd [m], ``has_prev[0]`` 1.0 once a tick has run (0.0: this tick takes x_cmd as it is), the port's
     cumulative energies ``e_in``, ``e_out`` [J] (booked) and ``e_in_remote`` (E_in^M received, read).
     Inputs: ``x_cmd``, ``v_cmd`` delayed master position [m] and velocity [m/s], ``x_s``, ``v_s`` the
-    slave's [m], [m/s]; K_p ``kp`` [N/m], K_d ``kd`` [N s/m], ``tdpa`` slave PC on, ``e0`` initial
-    budget E0 [J], ``force_limit`` bound of |F_c| [N], ``catchup_velocity`` [m/s], ``dt`` [s], ``fade``
+    slave's [m], [m/s], ``f_h_cmd`` the delayed operator force F_h(t - T_f) [N] (four-channel);
+    K_p ``kp`` [N/m], K_d ``kd`` [N s/m], ``tdpa`` slave PC on, ``e0`` initial
+    budget E0 [J], ``force_limit`` bound of |F_c| [N], ``catchup_velocity`` [m/s], ``c3`` the force
+    feedforward gain C3 (F_c gains C3 F_h(t - T_f); 0 in P-Fc), ``dt`` [s], ``fade``
     (0..1, scales the force before the PC and the booking). Outputs (written): ``f_c`` F_c [N],
     ``w_s`` observer E_in^M + E0 - E_out^S after the booking [J], ``limited`` 1.0 where the PC reduced
     the force, ``x_ref`` reference equivalent to the applied force [m]. No output may alias an input.
@@ -163,7 +167,10 @@ def slave_step_kernel(
             # x_cmd itself where the bound does not act (bit-identical to the unbounded reference)
             x_des = x_prev + u + _fmin(_fmax(gap, -c), c) if abs(gap) > c else xc
         x_cmd_prev[i] = xc
+        # the part of F_c that is not the position term: K_d (v_cmd - V_s) (+ C3 F_h(t - T_f), four-channel)
         damping = kd * (v_cmd[i] - v_s[i])
+        if c3 != 0.0:
+            damping += c3 * f_h_cmd[i]
         f = kp * (x_des - x_s[i]) + damping
         f = _fmin(_fmax(f, -force_limit), force_limit)
         if fade < 1.0:
@@ -227,6 +234,7 @@ class SlaveController:
         v_s: FloatArray,
         dt: float,
         fade: float = 1.0,
+        f_h_cmd: FloatArray | None = None,
     ) -> SlaveStep:
         """One tick; ``fade`` (0..1, safety supervisor) scales the force before the PC and the energy
         booking, so the port books the force that actually acts.
@@ -234,10 +242,13 @@ class SlaveController:
         The applied reference x_app moves toward ``x_cmd`` by at most (|v_cmd| + catch-up velocity) dt
         (exactly ``x_cmd`` when that bound does not act); a tick the PC limits stores the reference
         equivalent to the allowed (unfaded) force, so the shift persists instead of the full error
-        returning next tick. The returned arrays are new (not the controller's state)."""
+        returning next tick. ``f_h_cmd``: the delayed operator force of the four-channel architecture
+        (None: zeros; it only acts with ``params.c3`` > 0). The returned arrays are new (not the
+        controller's state)."""
         n = self.n_dof
-        args = [np.ascontiguousarray(a, dtype=np.float64) for a in (x_cmd, v_cmd, x_s, v_s)]
-        for name, a in zip(("x_cmd", "v_cmd", "x_s", "v_s"), args):
+        f_h = np.zeros(n) if f_h_cmd is None else f_h_cmd
+        args = [np.ascontiguousarray(a, dtype=np.float64) for a in (x_cmd, v_cmd, x_s, v_s, f_h)]
+        for name, a in zip(("x_cmd", "v_cmd", "x_s", "v_s", "f_h_cmd"), args):
             if a.shape != (n,):
                 raise ValueError(f"{name} must have shape ({n},), got {a.shape}")
         f_c, w_s, limited, x_ref = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
@@ -245,7 +256,7 @@ class SlaveController:
         slave_step_kernel(
             self.x_app, self.x_cmd_prev, self.has_prev, e.e_in, e.e_out, e.e_in_remote, *args,
             float(params.kp_N_m), float(params.kd_Ns_m), bool(params.tdpa), float(params.e0_J),
-            float(params.force_limit_N), float(params.catchup_velocity_m_s), float(dt), float(fade),
+            float(params.force_limit_N), float(params.catchup_velocity_m_s), float(params.c3), float(dt), float(fade),
             f_c, w_s, limited, x_ref,
         )
         return SlaveStep(f_c=f_c, w_s=w_s, limited=limited > 0.0, x_ref=x_ref, x_app=self.x_app.copy())

@@ -21,6 +21,7 @@ SLAVE_PARAMS: list[ParamSpec] = [
     ParamSpec("controller.tdpa", True, "Slave-side channel TDPA passivity controller on"),
     ParamSpec("controller.e0", 0.05, "Initial energy budget of the slave-side PC", "J", 0.0, 10.0),
     ParamSpec("controller.force_limit", 200.0, "Bound of the slave coupling force", "N", 1e-3, 1e4),
+    ParamSpec("controller.c3", 0.0, "Force feedforward gain C3 of the delayed operator force F_h(t - T_f) added to F_c (four-channel architecture, paper Fig. 2; 0 = P-Fc)", "1", 0.0, 10.0),
     ParamSpec("controller.catchup_velocity", 0.05, "The applied position reference follows x_cmd at most this much faster than |v_cmd| (a burst or a jump of x_cmd becomes a ramp; drift left by the PC is paid off at this rate)", "m/s", 1e-3, 100.0),
     ParamSpec("plant.mass", 2.0, "Virtual slave mass (sim mode)", "kg", 1e-3, 1000.0),
     ParamSpec("plant.damping", 0.0, "Virtual slave viscous damping (sim mode)", "N s/m", 0.0, 1000.0),
@@ -59,6 +60,7 @@ def slave_models_from_values(v: Mapping[str, Any]) -> tuple[SlaveControllerParam
             e0_J=float(v["controller.e0"]),
             force_limit_N=float(v["controller.force_limit"]),
             catchup_velocity_m_s=float(v["controller.catchup_velocity"]),
+            c3=float(v["controller.c3"]),
         ),
         VirtualSlaveParams(mass_kg=float(v["plant.mass"]), damping_Ns_m=float(v["plant.damping"])),
         VirtualWallParams(

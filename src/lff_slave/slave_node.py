@@ -1,7 +1,8 @@
 """The ``slave`` node: the slave controller with the slave side of the channel TDPA at ``rate_hz``.
 
 Per tick, like the lockstep simulation's slave part (``lff_bringup.lockstep``): take the newest master data
-(x_cmd = ``PortEnergy.position`` and E_in^M of the newest sample by ``seq``, v_cmd = the newest twist),
+(x_cmd = ``PortEnergy.position`` and E_in^M of the newest sample by ``seq``, v_cmd = the newest twist, and
+the master's F_h from ``/lff/slave/from_master/wrench`` for the four-channel feedforward ``controller.c3``),
 measure the environment force, run :meth:`~lff_slave.core.SlaveController.step`, send V_s, F_e, F_c and the
 slave port energy back, then move the slave:
 
@@ -103,6 +104,7 @@ class SlaveNode(ControlNode, Node):
             "master_twist": InputValidator("master twist v_cmd", n),
             "master_energy": InputValidator("master energy", n),
             "master_position": InputValidator("master position x_cmd", n),
+            "master_wrench": InputValidator("master handle force F_h", n),
             "robot_twist": InputValidator("robot twist", n),
             "robot_wrench": InputValidator("robot wrench F_e", n),
         }
@@ -116,6 +118,7 @@ class SlaveNode(ControlNode, Node):
         self._zero = zero
         self._x_cmd = zero.copy()
         self._v_cmd = zero.copy()
+        self._f_h_cmd = zero.copy()  # the master's F_h(t - T_f), four-channel force feedforward (C3)
         self._e_m = zero.copy()
         self._e_seq = SeqWindow(self.rate_hz)
         self._robot_v = zero.copy()
@@ -139,13 +142,17 @@ class SlaveNode(ControlNode, Node):
         self._pack_state = SlaveStatePacker(frame, self.mode, n)
 
         # raw CDR subscriptions (msg_convert parses them). The master's F_h (/lff/slave/from_master/wrench)
-        # is not subscribed: the P-Fc slave does not use it (it is there for recorders and 4-channel use).
+        # feeds the four-channel force feedforward C3 F_h (held, no watchdog of its own: the master's twist
+        # and energy streams carry its liveness)
         self._on_master_twist = sample_callback(self, "master_twist", "_v_cmd", parse_twist, stamped=False)
+        self._on_master_wrench = sample_callback(self, "master_wrench", "_f_h_cmd", parse_wrench_stamped, feed=False)
         self._on_master_energy = energy_callback(self, "master_energy", self._e_seq, self._energy_plausible,
                                                  self._accept_energy, position_key="master_position")
         self._on_robot_twist = sample_callback(self, "robot_twist", "_robot_v", parse_twist, stamped=False)
         self._on_robot_wrench = sample_callback(self, "robot_wrench", "_robot_f", parse_wrench_stamped)
         self.create_subscription(Twist, TOPICS["master_twist"], self._on_master_twist, CONTROL_SUB_QOS, raw=True)
+        self.create_subscription(WrenchStamped, TOPICS["master_wrench"], self._on_master_wrench, CONTROL_SUB_QOS,
+                                 raw=True)
         self.create_subscription(PortEnergy, TOPICS["master_energy"], self._on_master_energy, CONTROL_SUB_QOS,
                                  raw=True)
         self._pub_command = None
@@ -172,6 +179,7 @@ class SlaveNode(ControlNode, Node):
         self._val["master_twist"].configure(limit=vmax)
         self._val["master_energy"].configure(max_age_s=age, frame_id=mframe)
         self._val["master_position"].configure(limit=float(v["safety.max_position"]))
+        self._val["master_wrench"].configure(limit=fmax, max_age_s=age, frame_id=mframe)
         self._val["robot_twist"].configure(limit=vmax)
         self._val["robot_wrench"].configure(limit=fmax, max_age_s=float(v["safety.max_age_s"]),
                                             frame_id=str(v["robot_wrench_frame_id"]))
@@ -207,6 +215,7 @@ class SlaveNode(ControlNode, Node):
         x_cmd = self._x_cmd                   # held when the master is silent
         # -> 0 when the master is silent: the slave holds x_cmd (a fade of 1 is skipped: x * 1.0 is x)
         v_cmd = self._v_cmd * out.slave_fade if out.slave_fade != 1.0 else self._v_cmd
+        f_h_cmd = self._f_h_cmd * out.slave_fade if out.slave_fade != 1.0 else self._f_h_cmd
         if self.hardware:
             robot_ok = not self.supervisor.watchdog("robot_twist").expired(now, cfg.safety.input_timeout_s)
             v_s = self._robot_v if robot_ok else self._zero
@@ -216,7 +225,8 @@ class SlaveNode(ControlNode, Node):
             # copies: the plant's arrays are updated in place by plant.step below, and these are kept in _last
             x_s, v_s = self.plant.x.copy(), self.plant.v.copy()
             f_e = wall_force(cfg.wall, x_s, v_s)
-        ss = self.controller.step(cfg.controller, x_cmd=x_cmd, v_cmd=v_cmd, x_s=x_s, v_s=v_s, dt=dt, fade=out.fade)
+        ss = self.controller.step(cfg.controller, x_cmd=x_cmd, v_cmd=v_cmd, x_s=x_s, v_s=v_s, dt=dt, fade=out.fade,
+                                  f_h_cmd=f_h_cmd)
         f_c = ss.f_c
         if not all(map(math.isfinite, f_c.tolist())):
             f_c = self._zero

@@ -36,7 +36,7 @@ from .passivity import GainPortState, PassivityParams, gain_port_kernel
 
 __all__ = [
     "MasterParamError", "MasterParams", "MasterInputs", "MasterStep", "MasterController", "master_step_kernel",
-    "N_MASTER_STATE", "N_MASTER_OUT", "warm_up",
+    "N_MASTER_STATE", "N_MASTER_OUT", "ARCHITECTURES", "warm_up",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -71,10 +71,12 @@ def _factor(x: object, upper: float = 1.0) -> float:
 # Packed parameter vector of master_step_kernel (MasterParams.packed)
 (P_KIND, P_ALPHA_MAX, P_K, P_FE0, P_FEMAX, P_ON_NORM, P_METHOD, P_MODEL_M, P_MODEL_B, P_V_FLOOR, P_GAMMA_MAX,
  P_RELEASE, P_LOWPASS, P_DEADBAND, P_SATURATION, P_MAX_ABS, P_C2, P_CH_TDPA, P_BETA_MAX, P_ALPHA_RATE,
- P_FORCE_LIMIT, P_FORCE_RATE, P_MAX_CH_POWER, N_PARAMS) = range(24)
+ P_FORCE_LIMIT, P_FORCE_RATE, P_MAX_CH_POWER, P_ARCHITECTURE, P_K_M, P_B_M, N_PARAMS) = range(27)
+# Bilateral architectures (MasterParams.architecture), as the kernel sees them (an int)
+ARCHITECTURES: tuple[str, ...] = ("p_fc", "four_channel")
 # Rows of the controller's state matrix (n_dof columns); the sub-objects' arrays are views of these rows
 (S_FT_BIAS, S_FT_FILTERED, S_FT_OUTPUT, S_GAMMA, S_DEBT, S_E_OBS, S_E_IN, S_E_OUT, S_E_IN_REMOTE, S_X_M,
- S_ALPHA, S_U_PREV, S_F_C_HELD, S_F_E_HELD, N_MASTER_STATE) = range(15)
+ S_ALPHA, S_U_PREV, S_F_C_HELD, S_F_E_HELD, S_X_S_HELD, S_V_S_HELD, N_MASTER_STATE) = range(17)
 # Scalar state: [0] the F/T low-pass is primed, [1] receiver time of the last accepted slave energy [s]
 F_FT_PRIMED, F_T_ACCEPTED, N_MASTER_FLAGS = range(3)
 # Rows of the kernel's output matrix (MasterStep fields)
@@ -99,6 +101,12 @@ class MasterParams:
         ramp the model-based PC sees. Must exceed what the schedule itself produces at contact.
     force_limit_N: bound of |u| per axis [N]; force_rate_limit_N_s: bound of |du/dt| [N/s].
     max_channel_power_W: received slave energy that grows faster than this is rejected as bogus [W].
+    architecture: ``p_fc`` (position-computed force: F~_m = C2 F_c(t - T_b), DESIGN.md's validated
+        reference) or ``four_channel`` (paper Fig. 2: F~_m = C2 F_e(t - T_b) + K_m (x_m - x_s(t - T_b))
+        + B_m (V_m - V_s(t - T_b)): the measured environment force through the C2 channel of eq. 2 plus a
+        position coupling to the delayed slave; the slave adds C3 F_h(t - T_f), ``slave controller.c3``).
+        The channel TDPA bounds the energy the master port puts out by the slave's E_in either way.
+    k_m_N_m / b_m_Ns_m: the four-channel master's position coupling K_m [N/m] and B_m [N s/m], >= 0.
     """
 
     schedule: GainScheduleParams = field(default_factory=GainScheduleParams)
@@ -111,14 +119,21 @@ class MasterParams:
     force_limit_N: float = 60.0
     force_rate_limit_N_s: float = 20000.0
     max_channel_power_W: float = 1e4
+    architecture: str = "p_fc"
+    k_m_N_m: float = 300.0
+    b_m_Ns_m: float = 40.0
 
     def __post_init__(self) -> None:
+        if self.architecture not in ARCHITECTURES:
+            raise MasterParamError(f"architecture must be one of {ARCHITECTURES}, got {self.architecture!r}")
         checks = (
             ("c2", self.c2, 0.0, False),
             ("beta_max_Ns_m", self.beta_max_Ns_m, 0.0, False),
             ("alpha_rate_max_per_s", self.alpha_rate_max_per_s, 0.0, True),
             ("force_limit_N", self.force_limit_N, 0.0, True),
             ("force_rate_limit_N_s", self.force_rate_limit_N_s, 0.0, True),
+            ("k_m_N_m", self.k_m_N_m, 0.0, False),
+            ("b_m_Ns_m", self.b_m_Ns_m, 0.0, False),
         )
         for name, value, lower, strict in checks:
             if not math.isfinite(value) or value < lower or (strict and value == lower):
@@ -137,6 +152,7 @@ class MasterParams:
         p[P_C2], p[P_CH_TDPA], p[P_BETA_MAX] = self.c2, float(self.channel_tdpa), self.beta_max_Ns_m
         p[P_ALPHA_RATE], p[P_FORCE_LIMIT], p[P_FORCE_RATE] = self.alpha_rate_max_per_s, self.force_limit_N, self.force_rate_limit_N_s
         p[P_MAX_CH_POWER] = self.max_channel_power_W
+        p[P_ARCHITECTURE], p[P_K_M], p[P_B_M] = ARCHITECTURES.index(self.architecture), self.k_m_N_m, self.b_m_Ns_m
         return p  # (writable: a read-only array would be another numba specialization)
 
     def with_method(self, schedule: str | None = None, passivity: str | None = None) -> "MasterParams":
@@ -155,7 +171,9 @@ class MasterInputs:
     outputs of the safety supervisor: ``fade`` scales the whole command (1: normal, 0: faded out),
     ``slave_fade`` scales the received slave forces (fades F_e and F_c out when slave data is stale),
     ``alpha_scale`` scales the gain target (0 in the safe fallback: no local force feedback; the rate
-    limit turns it into a ramp) and ``extra_damping_Ns_m`` adds a passive damping (fallback)."""
+    limit turns it into a ramp) and ``extra_damping_Ns_m`` adds a passive damping (fallback).
+    ``x_s_received`` / ``v_s_received``: the delayed slave position [m] and velocity [m/s] of the
+    four-channel architecture (None: nothing new, the last good ones are held; p_fc ignores them)."""
 
     f_h_raw: FloatArray | None
     v_m: FloatArray
@@ -166,6 +184,8 @@ class MasterInputs:
     slave_fade: float = 1.0
     alpha_scale: float = 1.0
     extra_damping_Ns_m: float = 0.0
+    x_s_received: FloatArray | None = None
+    v_s_received: FloatArray | None = None
 
 
 @dataclass(frozen=True)
@@ -203,6 +223,7 @@ def master_step_kernel(
     p: FloatArray, st: FloatArray, flags: FloatArray,
     f_h_raw: FloatArray, has_f_h: bool, v_in: FloatArray, f_c_rx: FloatArray, has_f_c: bool,
     f_e_rx: FloatArray, has_f_e: bool, e_rx: FloatArray, has_e: bool,
+    x_s_rx: FloatArray, has_x_s: bool, v_s_rx: FloatArray, has_v_s: bool,
     fade: float, slave_fade: float, alpha_scale: float, extra_damping_Ns_m: float,
     first: bool, now_s: float, dt: float, out: FloatArray,
 ) -> int:
@@ -211,8 +232,8 @@ def master_step_kernel(
     (``P_*``). Writes the ``O_*`` rows of ``out``; returns ``R_*`` bits.
 
     Inputs: ``f_h_raw`` the newest handle sample (``has_f_h`` False: none, hold the output), ``v_in`` V_m
-    [m/s] (zeros when not finite/absurd), the received F_c, F_e [N] (``has_*`` False or not finite: hold the
-    last good one) and the slave's E_in [J] (``has_e``: a sample to check and take), the supervisor's
+    [m/s] (zeros when not finite/absurd), the received F_c, F_e [N], x_s [m], V_s [m/s] (``has_*`` False or
+    not finite: hold the last good one) and the slave's E_in [J] (``has_e``: a sample to check and take), the supervisor's
     factors (already clipped to their ranges), ``first`` (no previous alpha), ``now_s`` the controller's
     clock for the energy power bound [s], ``dt`` the time this tick spans [s].
     """
@@ -252,9 +273,27 @@ def master_step_kernel(
         result |= R_ENERGY_REJECTED
     if has_f_c and _within(f_c_rx, _ABSURD):
         st[S_F_C_HELD, :] = f_c_rx
-    f_c = st[S_F_C_HELD] * slave_fade if slave_fade != 1.0 else st[S_F_C_HELD]
+    if has_x_s and _within(x_s_rx, _ABSURD):
+        st[S_X_S_HELD, :] = x_s_rx
+    if has_v_s and _within(v_s_rx, _ABSURD):
+        st[S_V_S_HELD, :] = v_s_rx
+    if p[P_ARCHITECTURE] != 0.0:
+        # four-channel (paper Fig. 2): C2 F_e(t - T_b) plus the position coupling to the delayed slave; stale
+        # slave data fades the whole rendered force out (a held x_s must not pull the device)
+        rendered = np.empty(n)
+        for i in range(n):
+            rendered[i] = (p[P_C2] * st[S_F_E_HELD, i] + p[P_K_M] * (st[S_X_M, i] - st[S_X_S_HELD, i])
+                           + p[P_B_M] * (v[i] - st[S_V_S_HELD, i]))
+        if slave_fade != 1.0:
+            for i in range(n):
+                rendered[i] *= slave_fade
+        gain = 1.0
+    else:
+        # P-Fc: C2 F_c(t - T_b)
+        rendered = st[S_F_C_HELD] * slave_fade if slave_fade != 1.0 else st[S_F_C_HELD]
+        gain = p[P_C2]
     f_m = out[O_F_M]
-    master_channel_kernel(st[S_E_IN], st[S_E_OUT], st[S_E_IN_REMOTE], f_c, v, p[P_C2], p[P_CH_TDPA] != 0.0,
+    master_channel_kernel(st[S_E_IN], st[S_E_OUT], st[S_E_IN_REMOTE], rendered, v, gain, p[P_CH_TDPA] != 0.0,
                           p[P_BETA_MAX], dt, f_m, out[O_BETA])
     # 4. gamma: the gain-port passivity controller (eq. 5, 9 or 10-11)
     gain_port_kernel(int(p[P_METHOD]), p[P_MODEL_M], p[P_MODEL_B], p[P_V_FLOOR], p[P_GAMMA_MAX], p[P_RELEASE],
@@ -360,10 +399,12 @@ class MasterController:
         f_c_rx, has_f_c = _input(inputs.f_c_received, n)
         f_e_rx, has_f_e = _input(inputs.f_e_received, n)
         e_rx, has_e = _input(inputs.e_in_slave_received, n)
+        x_s_rx, has_x_s = _input(inputs.x_s_received, n) if inputs.x_s_received is not None else (v_in, False)
+        v_s_rx, has_v_s = _input(inputs.v_s_received, n) if inputs.v_s_received is not None else (v_in, False)
         out = np.empty((N_MASTER_OUT, n))
         result = master_step_kernel(
             params.packed, self.state, self.flags, f_h_raw, has_f_h, v_in, f_c_rx, has_f_c, f_e_rx, has_f_e,
-            e_rx, has_e, _factor(inputs.fade), _factor(inputs.slave_fade), _factor(inputs.alpha_scale),
+            e_rx, has_e, x_s_rx, has_x_s, v_s_rx, has_v_s, _factor(inputs.fade), _factor(inputs.slave_fade), _factor(inputs.alpha_scale),
             _factor(inputs.extra_damping_Ns_m, _MAX_EXTRA_DAMPING_NS_M), self.ticks == 0, self.time_s, float(dt), out,
         )
         accepted = bool(result & R_F_H_ACCEPTED)
