@@ -33,7 +33,7 @@ master_controller:
       gamma_release: 0.0                     # Passive force filter: release time constant of gamma (0 = off) [s]; 0..1
     bilateral:
       c2: 1.0                                # Environmental force feedback gain C2 (eq. 2) [1]; 0..10
-      architecture: p_fc                     # Bilateral controller: p_fc (F~_m = C2 F_c) or four_channel (paper Fig. 2: F~_m = C2 F_e + K_m (x_m - x_s) + B_m (V_m - V_s), delayed slave data; set slave controller.c3 too)
+      architecture: p_fc                     # Bilateral controller: p_fc (F~_m = C2 F_c) or four_channel (paper Fig. 2: F~_m = C2 F_e + K_m (x_m - x_s) + B_m (V_m - V_s), delayed slave data; set slave controller.c3 too); read-only
       k_m: 300.0                             # Four-channel master position coupling K_m [N/m]; 0..100000
       b_m: 40.0                              # Four-channel master velocity coupling B_m [N s/m]; 0..10000
       channel_tdpa: true                     # Master-side channel TDPA passivity controller on

@@ -416,3 +416,20 @@ def test_config_yaml_lists_every_parameter_with_its_default():
         assert set(cfg[node]) == set(specs), (node, set(cfg[node]) ^ set(specs))
         for name, value in cfg[node].items():
             assert value == specs[name].default and type(value) is type(specs[name].default), (node, name, value)
+
+
+def test_four_channel_inputs_are_subscribed_only_when_used(graph):
+    """P-Fc (the default) does not subscribe the four-channel streams (each would cost a 1 kHz callback);
+    the architecture is read-only, and setting the slave's C3 live subscribes F_h, which then arrives."""
+    ctx, ex, dev, mc, sl, probe = graph
+    assert _spin_until(ex, lambda: sl.state == "active", 15.0), sl.stats()
+    assert sl._master_wrench_sub is None
+    twist_s = mc.resolve_topic_name("/lff/master/from_slave/twist")  # (this graph remaps, no channel)
+    wrench_m = sl.resolve_topic_name("/lff/slave/from_master/wrench")
+    assert mc.count_subscribers(twist_s) == 0 and mc.count_publishers(twist_s) >= 1  # published, not taken
+    assert sl.count_subscribers(wrench_m) == 0 and sl.count_publishers(wrench_m) >= 1
+    assert not mc.set_parameters([Parameter("bilateral.architecture", value="four_channel")])[0].successful
+    assert sl.set_parameters([Parameter("controller.c3", value=0.5)])[0].successful
+    assert sl._master_wrench_sub is not None
+    # the master sends its conditioned F_h; the trajectory's operator pushes, so it is non-zero soon
+    assert _spin_until(ex, lambda: abs(float(sl._f_h_cmd[0])) > 0.0, 10.0), sl.stats()

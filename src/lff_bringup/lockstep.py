@@ -104,23 +104,37 @@ def run_lockstep(
 
     T = traj.duration_s if duration_s is None else duration_s
     steps = int(math.floor(T / dt + 1e-9))
-    if engine == "compiled":
-        log = _run_compiled(steps, dt, mparams, master, device, traj, sparams, slave, plant_p, wall_p, plant, fwd, bwd,
-                            progress)
-    else:
-        log = _run_objects(steps, dt, mparams, master, device, traj, sparams, slave, plant_p, wall_p, plant, fwd, bwd,
-                           progress)
+    sim = _Loop(dt, mparams, master, device, traj, sparams, slave, plant_p, wall_p, plant, fwd, bwd)
+    log = (_run_compiled if engine == "compiled" else _run_objects)(sim, steps, progress)
     log["phase_contact"] = phase_mask(traj, log["t"]).astype(np.float64)
     result = SimResult(values={k: dict(v) for k, v in values.items()}, series=log)
     result.metrics = compute_run_metrics(result, metric_params)
     return result
 
 
-def _run_objects(steps: int, dt: float, mparams: Any, master: MasterController, device: DeviceSim, traj: Trajectory,
-                 sparams: Any, slave: SlaveController, plant_p: Any, wall_p: Any, plant: VirtualSlave,
-                 fwd: DelayLine[tuple], bwd: DelayLine[tuple], progress: Callable[[float], None] | None,
-                 ) -> dict[str, FloatArray]:
+@dataclass
+class _Loop:
+    """One run's parameter snapshots and core objects, as both engines take them."""
+
+    dt: float
+    mparams: Any
+    master: MasterController
+    device: DeviceSim
+    traj: Trajectory
+    sparams: Any
+    slave: SlaveController
+    plant_p: Any
+    wall_p: Any
+    plant: VirtualSlave
+    fwd: DelayLine[tuple]
+    bwd: DelayLine[tuple]
+
+
+def _run_objects(sim: _Loop, steps: int, progress: Callable[[float], None] | None) -> dict[str, FloatArray]:
     """The loop of the core objects' methods, tick by tick (what the nodes do, without ROS)."""
+    dt, mparams, master, device, traj = sim.dt, sim.mparams, sim.master, sim.device, sim.traj
+    sparams, slave, plant_p, wall_p, plant, fwd, bwd = (sim.sparams, sim.slave, sim.plant_p, sim.wall_p, sim.plant,
+                                                        sim.fwd, sim.bwd)
     n = master.n_dof
     log = {k: np.zeros(steps) for k in SERIES}
     zero = np.zeros(n)
@@ -183,11 +197,11 @@ def _run_objects(steps: int, dt: float, mparams: Any, master: MasterController, 
     return log
 
 
-def _run_compiled(steps: int, dt: float, mparams: Any, master: MasterController, device: DeviceSim, traj: Trajectory,
-                  sparams: Any, slave: SlaveController, plant_p: Any, wall_p: Any, plant: VirtualSlave,
-                  fwd: DelayLine[tuple], bwd: DelayLine[tuple], progress: Callable[[float], None] | None,
-                  ) -> dict[str, FloatArray]:
+def _run_compiled(sim: _Loop, steps: int, progress: Callable[[float], None] | None) -> dict[str, FloatArray]:
     """The same loop in one compiled function over the objects' state (run in chunks for ``progress``)."""
+    dt, mparams, master, device, traj = sim.dt, sim.mparams, sim.master, sim.device, sim.traj
+    sparams, slave, plant_p, wall_p, plant, fwd, bwd = (sim.sparams, sim.slave, sim.plant_p, sim.wall_p, sim.plant,
+                                                        sim.fwd, sim.bwd)
     n = master.n_dof
     log = np.zeros((len(SERIES), steps))
     dev, op, sensor = device.device, device.operator, device.sensor

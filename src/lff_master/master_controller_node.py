@@ -168,14 +168,16 @@ class MasterControllerNode(ControlNode, Node):
         # V_s of the four-channel coupling: validated, held, no watchdog of its own (the slave's wrench,
         # coupling and energy streams carry the slave's liveness)
         self._on_slave_twist = sample_callback(self, "slave_twist", "_v_s", parse_twist, stamped=False, feed=False)
+        # (V_s only with the four-channel architecture, read-only: a 1 kHz subscription P-Fc does not need
+        # costs every tick of a composed graph)
+        four_channel = cfg.master.architecture == "four_channel"
         for key, mtype, cb in (
             ("ft", WrenchStamped, self._on_ft),
             ("twist", Twist, self._on_twist),
             ("slave_wrench", WrenchStamped, self._on_slave_wrench),
             ("slave_coupling", WrenchStamped, self._on_slave_coupling),
             ("slave_energy", PortEnergy, self._on_slave_energy),
-            ("slave_twist", Twist, self._on_slave_twist),
-        ):
+        ) + ((("slave_twist", Twist, self._on_slave_twist),) if four_channel else ()):
             self.create_subscription(mtype, TOPICS[key], cb, CONTROL_SUB_QOS, raw=True)
         self.estop = EstopInterface(self, self.supervisor)
 

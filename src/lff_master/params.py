@@ -46,7 +46,7 @@ MASTER_CONTROLLER_PARAMS: list[ParamSpec] = COMMON + [
     ParamSpec("passivity.gamma_max", 1e5, "Cap of the injected damping gamma (the PC force gamma V stays bounded by |F_h - F~_m| plus the open debt, and by limits.force)", "N s/m", 0.0, 1e6),
     ParamSpec("passivity.gamma_release", 0.0, "Passive force filter: release time constant of gamma (0 = off)", "s", 0.0, 1.0),
     ParamSpec("bilateral.c2", 1.0, "Environmental force feedback gain C2 (eq. 2)", "1", 0.0, 10.0),
-    ParamSpec("bilateral.architecture", "p_fc", "Bilateral controller: p_fc (F~_m = C2 F_c, position-computed force) or four_channel (paper Fig. 2: F~_m = C2 F_e + K_m (x_m - x_s) + B_m (V_m - V_s), delayed slave data; the slave adds C3 F_h)", choices=ARCHITECTURES),
+    ParamSpec("bilateral.architecture", "p_fc", "Bilateral controller: p_fc (F~_m = C2 F_c, position-computed force) or four_channel (paper Fig. 2: F~_m = C2 F_e + K_m (x_m - x_s) + B_m (V_m - V_s), delayed slave data; the slave adds C3 F_h); structural, set at start-up", choices=ARCHITECTURES, read_only=True),
     ParamSpec("bilateral.k_m", 300.0, "Four-channel master position coupling K_m to the delayed slave position", "N/m", 0.0, 1e5),
     ParamSpec("bilateral.b_m", 40.0, "Four-channel master velocity coupling B_m to the delayed slave velocity", "N s/m", 0.0, 1e4),
     ParamSpec("bilateral.channel_tdpa", True, "Master-side channel TDPA passivity controller on"),

@@ -151,8 +151,8 @@ class SlaveNode(ControlNode, Node):
         self._on_robot_twist = sample_callback(self, "robot_twist", "_robot_v", parse_twist, stamped=False)
         self._on_robot_wrench = sample_callback(self, "robot_wrench", "_robot_f", parse_wrench_stamped)
         self.create_subscription(Twist, TOPICS["master_twist"], self._on_master_twist, CONTROL_SUB_QOS, raw=True)
-        self.create_subscription(WrenchStamped, TOPICS["master_wrench"], self._on_master_wrench, CONTROL_SUB_QOS,
-                                 raw=True)
+        self._master_wrench_sub = None
+        self._subscribe_master_wrench(cfg.controller.c3)
         self.create_subscription(PortEnergy, TOPICS["master_energy"], self._on_master_energy, CONTROL_SUB_QOS,
                                  raw=True)
         self._pub_command = None
@@ -186,7 +186,16 @@ class SlaveNode(ControlNode, Node):
 
     def _on_params_changed(self, old: Snapshot[SlaveConfig], new: Snapshot[SlaveConfig], changed: list[str]) -> None:
         self._configure_validators(new.values)
+        self._subscribe_master_wrench(new.built.controller.c3)
         self._log_params_changed(new, changed)
+
+    def _subscribe_master_wrench(self, c3: float) -> None:
+        """Subscribe the master's F_h once the feedforward gain C3 is in use (at start-up or when set live;
+        the subscription then stays): a 1 kHz subscription P-Fc does not need costs every tick of a
+        composed graph. F_h starts at zero until its first sample arrives."""
+        if c3 > 0.0 and self._master_wrench_sub is None:
+            self._master_wrench_sub = self.create_subscription(
+                WrenchStamped, TOPICS["master_wrench"], self._on_master_wrench, CONTROL_SUB_QOS, raw=True)
 
     # ------------------------------------------------------------------ inputs (node_support callbacks)
     def _energy_plausible(self, e_in: Any, t: float) -> float | None:
