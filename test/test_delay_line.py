@@ -19,7 +19,7 @@ from lff_channel.delay_line import (
     DelayLine,
     DelayModel,
     delivery_time_kernel,
-    fixed_delivery_time_kernel,
+    drawn_delivery_time_kernel,
     nominal_delay_kernel,
     queue_arrays,
     queue_pop_ready,
@@ -334,17 +334,28 @@ def test_model_packs_kernel_arguments_once() -> None:
     assert not model.draws and DelayModel(loss=0.1).draws and DelayModel(jitter_s=0.1).draws
 
 
-def test_fixed_kernel_is_the_draw_free_case() -> None:
+def test_drawn_kernel_is_the_kernel_after_its_draws() -> None:
+    # draw-free models: nothing drawn, the same times
     model = STREAM_MODELS[4]
-    a = model.kernel_args
     rng, last_a, last_b = np.random.default_rng(0), np.full(1, -math.inf), np.full(1, -math.inf)
     free = DelayModel(delay_s=model.delay_s, profile=model.profile, spike_period_s=model.spike_period_s,
                       spike_duration_s=model.spike_duration_s, spike_delay_s=model.spike_delay_s)
+    a = free.kernel_args
     for k in range(1000):
         t = k * 1e-3
-        assert fixed_delivery_time_kernel(t, a[0], a[2], a[4], a[5], a[6], a[7], a[8], last_a) == \
+        assert drawn_delivery_time_kernel(t, 0.0, a[0], a[1], a[2], a[4], a[5], a[6], a[7], a[8], last_a) == \
             delivery_time_kernel(rng, t, *free.kernel_args, last_b)
     assert rng.bit_generator.state == np.random.default_rng(0).bit_generator.state  # nothing drawn
+    # with jitter (and reordering): numpy's draw in Python, then the drawn kernel, is the kernel's own draw
+    noisy = DelayModel(delay_s=0.01, jitter_s=0.004, reorder=True)
+    a = noisy.kernel_args
+    r_py, r_nb = np.random.default_rng(5), np.random.default_rng(5)
+    for k in range(1000):
+        t = k * 1e-3
+        z = r_py.normal(0.0, noisy.jitter_s)
+        assert drawn_delivery_time_kernel(t, z, a[0], a[1], a[2], a[4], a[5], a[6], a[7], a[8], last_a) == \
+            delivery_time_kernel(r_nb, t, *a, last_b)
+    assert r_py.bit_generator.state == r_nb.bit_generator.state
 
 
 # ---------------------------------------------------------------------------------------------------------

@@ -36,7 +36,7 @@ __all__ = [
     "Delivered",
     "READY_TOLERANCE_S",
     "delivery_time_kernel",
-    "fixed_delivery_time_kernel",
+    "drawn_delivery_time_kernel",
     "nominal_delay_kernel",
     "queue_arrays",
     "queue_pop_ready",
@@ -133,11 +133,23 @@ def delivery_time_kernel(rng: np.random.Generator, t_send: float, delay_s: float
     place; with ``reorder`` it is neither read nor written."""
     if loss > 0.0 and rng.random() < loss:
         return math.nan
+    jitter = rng.normal(0.0, jitter_s) if jitter_s > 0.0 else 0.0
+    return drawn_delivery_time_kernel(t_send, jitter, delay_s, jitter_s, reorder, profile_t, profile_d,
+                                      spike_period_s, spike_duration_s, spike_delay_s, last_deliver)
+
+
+@kernel
+def drawn_delivery_time_kernel(t_send: float, jitter: float, delay_s: float, jitter_s: float, reorder: bool,
+                               profile_t: FloatArray, profile_d: FloatArray, spike_period_s: float,
+                               spike_duration_s: float, spike_delay_s: float, last_deliver: FloatArray) -> float:
+    """:func:`delivery_time_kernel` after its draws, for a packet that was not dropped: ``jitter`` is the
+    packet's N(0, jitter_s) draw [s] (ignored when ``jitter_s`` is 0), clipped to +-3 sigma, the delay kept
+    >= 0. :class:`DelayLine` draws in Python and calls this: passing the generator into a kernel from
+    Python costs ~7 us per call (numba unboxes it), ten times the rest of the push."""
     delay = nominal_delay_kernel(t_send, delay_s, profile_t, profile_d, spike_period_s, spike_duration_s,
                                  spike_delay_s)
     if jitter_s > 0.0:
         bound = 3.0 * jitter_s
-        jitter = rng.normal(0.0, jitter_s)
         if jitter < -bound:
             jitter = -bound
         elif jitter > bound:
@@ -145,17 +157,6 @@ def delivery_time_kernel(rng: np.random.Generator, t_send: float, delay_s: float
         delay += jitter
         if not delay > 0.0:
             delay = 0.0
-    return _fifo_clamp(t_send + delay, reorder, last_deliver)
-
-
-@kernel
-def fixed_delivery_time_kernel(t_send: float, delay_s: float, reorder: bool, profile_t: FloatArray,
-                               profile_d: FloatArray, spike_period_s: float, spike_duration_s: float,
-                               spike_delay_s: float, last_deliver: FloatArray) -> float:
-    """:func:`delivery_time_kernel` of a model without loss and jitter (no draw, hence no generator:
-    passing one from Python costs ~7 us per call, ten times the rest of the push)."""
-    delay = nominal_delay_kernel(t_send, delay_s, profile_t, profile_d, spike_period_s, spike_duration_s,
-                                 spike_delay_s)
     return _fifo_clamp(t_send + delay, reorder, last_deliver)
 
 
@@ -246,7 +247,7 @@ def warm_up() -> None:
                        spike_period_s=1.0, spike_duration_s=0.1, spike_delay_s=0.01)
     a = model.kernel_args
     delivery_time_kernel(rng, 0.0, *a, last)
-    fixed_delivery_time_kernel(0.0, a[0], a[2], a[4], a[5], a[6], a[7], a[8], last)
+    drawn_delivery_time_kernel(0.0, 0.0, a[0], a[1], a[2], a[4], a[5], a[6], a[7], a[8], last)
     nominal_delay_kernel(0.0, a[0], a[4], a[5], a[6], a[7], a[8])
     heap_t, heap_seq, size = queue_arrays(1)
     queue_push(heap_t, heap_seq, size, 0.0, 0)
@@ -374,15 +375,15 @@ class DelayLine(Generic[T]):
         model = self._model
         self.sent += 1
         t_send = float(t_send)
-        if model.draws:
-            t_deliver = delivery_time_kernel(self._rng, t_send, *model.kernel_args, self._last_deliver)
-            if math.isnan(t_deliver):
-                self.dropped += 1
-                return False
-        else:  # same arithmetic without a draw (and without the generator's unboxing cost)
-            a = model.kernel_args
-            t_deliver = fixed_delivery_time_kernel(t_send, a[0], a[2], a[4], a[5], a[6], a[7], a[8],
-                                                   self._last_deliver)
+        # the draws of delivery_time_kernel, in its order, made here (the same numpy stream): a generator
+        # passed into a kernel from Python costs ~7 us per call
+        if model.loss > 0.0 and self._rng.random() < model.loss:
+            self.dropped += 1
+            return False
+        jitter = self._rng.normal(0.0, model.jitter_s) if model.jitter_s > 0.0 else 0.0
+        a = model.kernel_args
+        t_deliver = drawn_delivery_time_kernel(t_send, float(jitter), a[0], a[1], a[2], a[4], a[5], a[6], a[7], a[8],
+                                               self._last_deliver)
         seq = self._seq
         heapq.heappush(self._heap, (t_deliver, seq, Delivered(t_deliver, seq, t_send, payload)))
         self._seq = seq + 1

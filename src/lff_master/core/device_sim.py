@@ -250,10 +250,11 @@ class DeviceSim:
         """(F_h as the handle sensor reads it [N], V_m [m/s]) at the start of the tick (new arrays)."""
         f = np.empty(self.n_dof)
         std = float(self.sensor.noise_std_N)
+        sensor_bias_kernel(self.f_h_true, float(self.sensor.bias_N), f)
         if std > 0.0:
-            device_sense_kernel(self.f_h_true, float(self.sensor.bias_N), std, self._rng, f)
-        else:  # the same reading without passing the generator (unboxing one costs ~7 us per call)
-            sensor_bias_kernel(self.f_h_true, float(self.sensor.bias_N), f)
+            # device_sense_kernel's draws, made here (the same numpy stream, one per axis in axis order): a
+            # generator passed into a kernel from Python costs ~7 us per call
+            f += self._rng.normal(0.0, std, self.n_dof)
         return f, self.v.copy()
 
     def step(self, x_d: float, dx_d: float, u: FloatArray, dt: float) -> None:
