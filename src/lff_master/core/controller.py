@@ -10,8 +10,9 @@ Per tick (paper eq. 1-11):
   4. gamma <- gain-port passivity controller (eq. 5, 9 or 10-11; ``passivity``).
   5. u <- alpha F_h - F~_m - gamma V_m: the actuator command (eq. 6, the human supplies F_h), then the
      output stage: fade factor (watchdogs), force saturation and force-rate limit.
-The node calls :meth:`MasterController.step` once per tick with a parameter snapshot; the offline
-lockstep simulation calls the very same method. A real-time tick that comes after one or more missed
+The node calls :meth:`MasterController.step` once per tick with a parameter snapshot; the step is one
+call of :func:`master_step_kernel` (compiled, ``lff_channel.jit``), which the offline lockstep's compiled
+loop calls directly on the same controller's state. A real-time tick that comes after one or more missed
 timer periods passes ``elapsed_ticks`` > 1: every integral of the step (x_m, the energies, the filter, the
 rate limits) then spans the time that really passed, so x_m, sent to the slave as x_cmd, does not drift
 from the device's true position when the loop misses ticks (lockstep always passes 1).
