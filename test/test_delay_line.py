@@ -331,7 +331,6 @@ def test_model_packs_kernel_arguments_once() -> None:
     assert model.profile_times.tolist() == [0.0, 2.0] and model.profile_extras.tolist() == [1.0, 3.0]
     assert DelayModel().profile_times.shape == (0,)
     assert model == DelayModel(delay_s=0, profile=((0, 1), (2, 3)))  # the cache is not part of equality
-    assert not model.draws and DelayModel(loss=0.1).draws and DelayModel(jitter_s=0.1).draws
 
 
 def test_drawn_kernel_is_the_kernel_after_its_draws() -> None:

@@ -235,23 +235,19 @@ _warmed = False
 
 
 def warm_up() -> None:
-    """Compile (or load from the disk cache) every kernel with the argument types the wrappers pass, so
-    that no first packet compiles inside a 1 kHz callback: ~1.3 s cold, ~0.2 s from the cache, which
+    """Compile (or load from the disk cache) the kernels :class:`DelayLine` calls, with the argument types
+    it passes, so that no first packet compiles inside a 1 kHz callback: ~1.3 s cold, ~0.2 s from the cache, which
     at 1 kHz was ~80 messages lost from the channel node's subscription queue on its first packet.
     :class:`DelayLine` calls it once per process, on construction."""
     global _warmed
     _warmed = True
-    rng = np.random.default_rng(0)
     last = np.full(1, -math.inf)
     model = DelayModel(delay_s=0.01, jitter_s=0.001, loss=0.5, profile=((0.0, 0.0), (1.0, 0.01)),
                        spike_period_s=1.0, spike_duration_s=0.1, spike_delay_s=0.01)
     a = model.kernel_args
-    delivery_time_kernel(rng, 0.0, *a, last)
+    # only what DelayLine calls from Python (the compiled lockstep compiles its own calls of the rest)
     drawn_delivery_time_kernel(0.0, 0.0, a[0], a[1], a[2], a[4], a[5], a[6], a[7], a[8], last)
     nominal_delay_kernel(0.0, a[0], a[4], a[5], a[6], a[7], a[8])
-    heap_t, heap_seq, size = queue_arrays(1)
-    queue_push(heap_t, heap_seq, size, 0.0, 0)
-    queue_pop_ready(heap_t, heap_seq, size, 1.0)
 
 
 # ------------------------------------------------------------------------------------------ objects
@@ -315,11 +311,6 @@ class DelayModel:
         return (float(self.delay_s), float(self.jitter_s), bool(self.reorder), float(self.loss),
                 self.profile_times, self.profile_extras, float(self.spike_period_s),
                 float(self.spike_duration_s), float(self.spike_delay_s))
-
-    @cached_property
-    def draws(self) -> bool:
-        """Whether a packet draws random numbers (loss or jitter)."""
-        return self.loss > 0.0 or self.jitter_s > 0.0
 
     def nominal_delay(self, t_send: float) -> float:
         """Deterministic part of the delay for a packet sent at ``t_send`` [s]."""

@@ -31,7 +31,7 @@ from lff_channel.jit import kernel
 from lff_channel.tdpn import PortEnergyCounter, energy_receive
 
 from .bilateral import master_channel_kernel
-from .ft_conditioning import FTConditioner, FTConditioningParams, ft_condition_kernel
+from .ft_conditioning import FTConditioner, FTConditioningParams, ft_condition_kernel, within_bound
 from .gain_schedule import GainScheduleParams, alpha_kernel
 from .passivity import GainPortState, PassivityParams, gain_port_kernel
 
@@ -212,14 +212,6 @@ class MasterStep:
 
 
 @kernel
-def _within(x: FloatArray, bound: float) -> bool:
-    for i in range(x.shape[0]):
-        if not abs(x[i]) <= bound:  # NaN fails the comparison
-            return False
-    return True
-
-
-@kernel
 def master_step_kernel(
     p: FloatArray, st: FloatArray, flags: FloatArray,
     f_h_raw: FloatArray, has_f_h: bool, v_in: FloatArray, f_c_rx: FloatArray, has_f_c: bool,
@@ -247,11 +239,11 @@ def master_step_kernel(
         result |= R_F_H_ACCEPTED
     f_h = st[S_FT_OUTPUT]
     v = out[O_V_M]
-    ok = _within(v_in, _ABSURD)
+    ok = within_bound(v_in, _ABSURD)
     for i in range(n):
         v[i] = v_in[i] if ok else 0.0  # never integrate garbage
     # 2. alpha(F~_e) (eq. 3), rate-limited; alpha_dot for eq. 9
-    if has_f_e and _within(f_e_rx, _ABSURD):
+    if has_f_e and within_bound(f_e_rx, _ABSURD):
         st[S_F_E_HELD, :] = f_e_rx
     f_e = st[S_F_E_HELD] * slave_fade if slave_fade != 1.0 else st[S_F_E_HELD]
     alpha, alpha_dot = out[O_ALPHA], out[O_ALPHA_DOT]
@@ -272,11 +264,11 @@ def master_step_kernel(
     if has_e and not energy_receive(st[S_E_IN_REMOTE], flags[F_T_ACCEPTED:F_T_ACCEPTED + 1], e_rx, now_s,
                                     p[P_MAX_CH_POWER]):
         result |= R_ENERGY_REJECTED
-    if has_f_c and _within(f_c_rx, _ABSURD):
+    if has_f_c and within_bound(f_c_rx, _ABSURD):
         st[S_F_C_HELD, :] = f_c_rx
-    if has_x_s and _within(x_s_rx, _ABSURD):
+    if has_x_s and within_bound(x_s_rx, _ABSURD):
         st[S_X_S_HELD, :] = x_s_rx
-    if has_v_s and _within(v_s_rx, _ABSURD):
+    if has_v_s and within_bound(v_s_rx, _ABSURD):
         st[S_V_S_HELD, :] = v_s_rx
     if p[P_ARCHITECTURE] != 0.0:
         # four-channel (paper Fig. 2): C2 F_e(t - T_b) plus the position coupling to the delayed slave; stale

@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 
 from lff_channel.jit import kernel
 
-__all__ = ["FTConditioningError", "FTConditioningParams", "FTConditioner", "ft_condition_kernel"]
+__all__ = ["FTConditioningError", "FTConditioningParams", "FTConditioner", "ft_condition_kernel", "within_bound"]
 
 FloatArray = NDArray[np.float64]
 
@@ -48,6 +48,15 @@ class FTConditioningParams:
 
 
 @kernel
+def within_bound(x: FloatArray, bound: float) -> bool:
+    """Every entry of ``x`` finite and within +-``bound``: NaN and Inf fail the one comparison."""
+    for i in range(x.shape[0]):
+        if not abs(x[i]) <= bound:
+            return False
+    return True
+
+
+@kernel
 def ft_condition_kernel(
     raw: FloatArray, bias: FloatArray, filtered: FloatArray, output: FloatArray, primed: FloatArray,
     lowpass_hz: float, deadband_N: float, saturation_N: float, max_abs_N: float, dt: float,
@@ -58,10 +67,9 @@ def ft_condition_kernel(
     ``output`` (F_h), ``primed[0]`` (1.0 once the filter holds a sample). A sample with any entry
     non-finite or beyond +-max_abs_N is rejected (NaN fails the one comparison) and changes nothing.
     """
+    if not within_bound(raw, max_abs_N):
+        return False
     n = raw.shape[0]
-    for i in range(n):
-        if not abs(raw[i]) <= max_abs_N:
-            return False
     a = 1.0 - math.exp(-2.0 * math.pi * lowpass_hz * dt) if lowpass_hz > 0.0 and primed[0] != 0.0 else 1.0
     for i in range(n):
         x = raw[i] - bias[i]
@@ -103,13 +111,6 @@ class FTConditioner:
         self.bias[:] = good.mean(axis=0)
         self._primed[0] = 0.0
         return self.bias
-
-    @staticmethod
-    def is_valid(raw: FloatArray, params: FTConditioningParams) -> bool:
-        """Every entry finite and within +-max_abs_N (itself finite, > 0): NaN and Inf fail the one
-        comparison. On Python floats: for 1..6 entries cheaper than numpy reductions."""
-        limit = params.max_abs_N
-        return all(abs(x) <= limit for x in np.asarray(raw, dtype=np.float64).ravel().tolist())
 
     def update(self, raw: FloatArray, params: FTConditioningParams, dt: float) -> tuple[FloatArray, bool]:
         """Condition one sample; returns (F_h, accepted). Rejected samples leave the state unchanged.
