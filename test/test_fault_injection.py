@@ -323,10 +323,29 @@ def test_bringup_stops_the_master_controller_first() -> None:
 
 
 def test_malformed_samples_are_rejected_and_never_reach_the_actuator(ros, bringups) -> None:
+    """Every malformed sample is counted as rejected under its input and reason, and none reaches the
+    actuator. The controllers' inputs are BEST_EFFORT / KEEP_LAST 10 (the newest sample wins): when a
+    stall of the composed process meets the channel's catch-up burst, the queue drops its oldest samples,
+    and an injected one can be among them (seen in 2 of 5 clean CI runs: 1 of 20 samples of one slave
+    input). That is transport loss, not a validation failure, so a run short of exactly that (at most one
+    sample per reason) is repeated once; the repeat must count every sample, and every run checks all the
+    rest (outputs finite and bounded, no other rejections, no e-stop)."""
+    for attempt in range(2):
+        mismatched = _malformed_run(ros, bringups, f"malformed{attempt}")
+        transport_loss = all(0 < v["sent"] - v["rejected"] <= 1 for v in mismatched.values())
+        if not mismatched or attempt == 1 or not transport_loss:
+            break
+        _say(f"malformed: a sample lost in transport {mismatched}: once more")
+    assert not mismatched, f"malformed samples not counted as rejected (or extra rejections): {mismatched}"
+
+
+def _malformed_run(ros, bringups, run_name: str) -> dict[str, dict[str, int]]:
+    """One bringup with both bursts; asserts everything but the exact count, returns the reasons whose
+    count differs from what was sent."""
     ctx, ex = ros
     per_kind = 10  # per burst; two bursts: free motion, then pushing into the wall
     kinds = list(fi.KINDS)
-    b = bringups("malformed", "--compose", "--duration", "50", "--no-metrics", *RT)
+    b = bringups(run_name, "--compose", "--duration", "50", "--no-metrics", *RT)
     rec = fi.Recorder(ctx, {fi.T_CMD: WrenchStamped, fi.T_MASTER_STATE: MasterState, fi.T_SLAVE_STATE: SlaveState,
                             fi.T_TARGET: OperatorTarget})
     inj = fi.FaultInjector(ctx, kinds, per_kind, rate_hz=100.0)
@@ -410,13 +429,13 @@ def test_malformed_samples_are_rejected_and_never_reach_the_actuator(ros, bringu
         _say(f"  during the {label} burst: peak |force command| {np.max(np.abs(cu[w]), initial=0.0):.2f} N")
     assert total == 2 * per_kind * len(kinds)
     mismatched = {k: v for k, v in per_reason.items() if v["rejected"] != v["sent"]}
-    assert not mismatched, f"malformed samples not counted as rejected (or extra rejections): {mismatched}"
     assert set(other) <= {k for k in other if k.endswith(".old")}, f"unexpected rejections: {other}"
-    assert ms["rejected"][-1] - baseline >= master_sent
+    assert ms["rejected"][-1] - baseline >= master_sent - sum(v["sent"] - v["rejected"] for v in mismatched.values())
     # a bogus seq (es_seq, em_seq) must not have become the receiver's newest: then every later real packet
     # would have been dropped as out of order (tens of thousands) and the link would look silent
     ooo = REPORT["malformed"]["out_of_order"]
     assert all((n or 0) < 100 for n in ooo.values()), ooo
+    return mismatched
 
 
 def test_rejected_energy_packet_does_not_block_the_live_stream(ros, bringups) -> None:
