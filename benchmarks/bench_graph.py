@@ -315,10 +315,10 @@ def main() -> int:
     if bad:
         ap.error(f"unknown layout(s) {bad}")
     if "compose+record" in layouts:
-        from lff_bringup.bringup import _recorder_kind
+        from lff_bringup.bringup.cli import _recorder_kind
 
         if not _recorder_kind():
-            print("compose+record skipped: no recorder (lff_bringup.recorder_node) installed")
+            print("compose+record skipped: no recorder (lff_bringup.bag.recorder_node) installed")
             layouts.remove("compose+record")
     domain = _domain()
     print(f"bench_graph: {a.duration:g} s per layout, ROS_DOMAIN_ID={domain}, {os.cpu_count()} cores, layouts "

@@ -16,8 +16,8 @@ import time
 import numpy as np
 
 from lff_bringup.config import resolve_graph
-from lff_bringup.experiment import case_values, load_cases, run_cases
-from lff_bringup.lockstep import run_lockstep
+from lff_bringup.offline.experiment import case_values, load_cases, run_cases
+from lff_bringup.offline.lockstep import run_lockstep
 
 TARGET_1DOF = 200.0
 

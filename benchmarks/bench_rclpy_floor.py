@@ -47,7 +47,7 @@ def main() -> int:
     from rclpy.task import Future
 
     from lff_channel.params import DEFAULT_TOPICS
-    from lff_channel.qos import CONTROL_PUB_QOS, CONTROL_SUB_QOS, RELAY_SUB_QOS
+    from lff_common.qos import CONTROL_PUB_QOS, CONTROL_SUB_QOS, RELAY_SUB_QOS
 
     ctx = Context()
     rclpy.init(context=ctx)

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Recorder cost and completeness: CPU of the ``lff_recorder`` process with N topics at 1 kHz, messages lost.
 
-Starts the recorder (``python -m lff_bringup.recorder_node``, ``all_lff``) and publisher processes (each
+Starts the recorder (``python -m lff_bringup.bag.recorder_node``, ``all_lff``) and publisher processes (each
 publishes its share of the N topics, WrenchStamped / PortEnergy / Twist in turn, sequence numbers in the
 payload, with the graph's publisher QoS, CONTROL_PUB_QOS: RELIABLE KEEP_LAST 10, unless ``--pub-depth``),
 waits for matching, publishes for ``--duration`` s, waits for every sample to be acknowledged, stops the
@@ -37,7 +37,7 @@ def _publisher(first: int, count: int, rate: float, duration: float, depth: int,
     from rclpy.node import Node
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-    from lff_channel.qos import CONTROL_PUB_QOS
+    from lff_common.qos import CONTROL_PUB_QOS
     from lff_interfaces.msg import PortEnergy
 
     qos = CONTROL_PUB_QOS if depth <= 0 else QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
@@ -111,7 +111,7 @@ def main(argv: list[str] | None = None) -> int:
     procs: list[subprocess.Popen] = []
     try:
         rec_log = open(tmp / "recorder.log", "wb")
-        rec = subprocess.Popen([sys.executable, "-m", "lff_bringup.recorder_node", "--ros-args", "-p", f"bag:={bag}",
+        rec = subprocess.Popen([sys.executable, "-m", "lff_bringup.bag.recorder_node", "--ros-args", "-p", f"bag:={bag}",
                                 "-p", "all_lff:=true", "-p", f"compression:={a.compression}",
                                 "-p", "parameter_timeout_s:=1.0"],
                                env=env, stdout=rec_log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
@@ -147,7 +147,7 @@ def main(argv: list[str] | None = None) -> int:
         published = int(done[0][1])
         acked = all(d[2] == "1" for d in done)
 
-        from lff_bringup.bagio import BagReader, check_bag
+        from lff_bringup.bag.bagio import BagReader, check_bag
 
         reader = BagReader(bag)
         counts = {t: reader.topics[t]["count"] for t in reader.topics if t.startswith(prefix)}

@@ -14,4 +14,4 @@ ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
 [[ $(id -u) -eq 0 ]] || { echo "multihost_demo: needs root (ip netns)" >&2; exit 2; }
 command -v nft >/dev/null || { echo "multihost_demo: nft not found: apt-get install nftables" >&2; exit 2; }
-exec "$ROOT/scripts/venv_exec.sh" python -m lff_bringup.netns split "$@"
+exec "$ROOT/scripts/venv_exec.sh" python -m lff_bringup.net.netns split "$@"

@@ -13,7 +13,7 @@ import time
 from pathlib import Path
 
 from lff_bringup.config import DEFAULT_CONFIG, load_config_file
-from lff_bringup.experiment import case_values, check_claims, load_cases, run_cases
+from lff_bringup.offline.experiment import case_values, check_claims, load_cases, run_cases
 
 CASES = ("fig4_const_nodelay", "fig5_const_delay", "fig6_noff", "fig7_const", "fig12_varying_unpassivated",
          "fig13_model_based", "fig14_tdpa")

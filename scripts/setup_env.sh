@@ -248,6 +248,6 @@ for t in (ChannelStats, MasterState, PortEnergy, SlaveState):
 ' || die "smoke check failed: rclpy or lff_interfaces do not import in $VENV"
 # --- 8. the core's compiled kernels: compile once into the on-disk cache (src/*/__pycache__), so no node and no
 # test compiles later; a second run only loads them (~0.3 s) -------------------------------------------------
-"$ROOT/scripts/venv_exec.sh" python -m lff_bringup.lockstep | sed 's/^/[setup] /' \
-  || die "the core's kernels did not compile (python -m lff_bringup.lockstep)"
+"$ROOT/scripts/venv_exec.sh" python -m lff_bringup.offline.lockstep | sed 's/^/[setup] /' \
+  || die "the core's kernels did not compile (python -m lff_bringup.offline.lockstep)"
 log "done: $VENV is ready (ROS=$ROS, $("$PY" -V 2>&1))"

@@ -129,7 +129,7 @@ KINDS: dict[str, Kind] = {
 }
 
 SEQ_AHEAD = 1000
-SEQ_BOGUS = 10**9  # the *_seq kinds: far beyond any plausible jump (lff_master.core.safety.SeqWindow)
+SEQ_BOGUS = 10**9  # the *_seq kinds: far beyond any plausible jump (lff_common.safety.SeqWindow)
 FUTURE_S = 0.3
 
 FT_KINDS = [k for k in KINDS if KINDS[k].input in ("ft", "twist")]
@@ -159,8 +159,8 @@ class FaultInjector:
         from geometry_msgs.msg import Twist, WrenchStamped
         from rclpy.node import Node
 
-        from lff_channel.msg_convert import PortEnergyPacker, TwistPacker, WrenchStampedPacker
-        from lff_channel.qos import CONTROL_PUB_QOS, CONTROL_SUB_QOS
+        from lff_common.msg_convert import PortEnergyPacker, TwistPacker, WrenchStampedPacker
+        from lff_common.qos import CONTROL_PUB_QOS, CONTROL_SUB_QOS
         from lff_interfaces.msg import PortEnergy
 
         unknown = [k for k in kinds if k not in KINDS]
@@ -184,7 +184,7 @@ class FaultInjector:
         }
         # the live streams (newest stamp / seq / energy seen)
         self.live: dict[str, dict[str, Any]] = {}
-        from lff_channel.msg_convert import parse_port_energy, parse_wrench_stamped
+        from lff_common.msg_convert import parse_port_energy, parse_wrench_stamped
 
         def plausible(x: Sequence[float], bound: float) -> bool:
             return bool(x) and all(math.isfinite(v) and 0.0 <= abs(v) <= bound for v in x)
@@ -379,7 +379,7 @@ def _device_base() -> type:
 
 class _GatedHandle:
     """The gate's stand-in for the publisher's rcl handle: nodes that publish bytes through
-    ``publisher.handle.publish_raw`` (lff_channel.node_support.raw_publish) go through the gate too."""
+    ``publisher.handle.publish_raw`` (lff_common.node_support.raw_publish) go through the gate too."""
 
     def __init__(self, gate: "_Gate", handle: Any) -> None:
         self._gate = gate
@@ -436,7 +436,7 @@ class _Gate:
     def stamp_ns(self, data: Any) -> int:
         if self.stream != "ft" or not isinstance(data, bytes | bytearray):
             return self.last_ns
-        from lff_channel.msg_convert import parse_wrench_stamped
+        from lff_common.msg_convert import parse_wrench_stamped
 
         stamp, _frame, _f = parse_wrench_stamped(bytes(data), 1)
         return int(round(stamp * 1e9))
@@ -523,7 +523,7 @@ class Recorder:
     def __init__(self, context: Any, topics: dict[str, Any], node_name: str = "lff_fault_recorder") -> None:
         from rclpy.node import Node
 
-        from lff_channel.qos import RECORDER_SUB_QOS
+        from lff_common.qos import RECORDER_SUB_QOS
 
         self.node = Node(node_name, context=context, start_parameter_services=False)
         self.data: dict[str, list[tuple[int, bytes]]] = {t: [] for t in topics}
@@ -544,7 +544,7 @@ class Recorder:
         """(receive time [s], stamp [s], force.x) arrays of a WrenchStamped topic."""
         import numpy as np
 
-        from lff_channel.msg_convert import parse_wrench_stamped
+        from lff_common.msg_convert import parse_wrench_stamped
 
         rx, st, fx = [], [], []
         for t, b in self.data[topic]:
@@ -667,7 +667,7 @@ class Bringup:
         return any(text in line for line in self.lines)
 
     def snapshot(self) -> list[int]:
-        from lff_bringup.supervisor import descendants
+        from lff_bringup.bringup.supervisor import descendants
 
         pids = descendants(self.proc.pid)
         for pid in pids:
@@ -685,7 +685,7 @@ class Bringup:
                 cmd = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
             except OSError:
                 continue
-            if b"lff_bringup.graph" in cmd and b"run" in cmd:
+            if b"lff_bringup.bringup.graph" in cmd and b"run" in cmd:
                 i = cmd.index(b"run")
                 if i + 1 < len(cmd) and node.encode() in cmd[i + 1].split(b","):
                     return pid
@@ -720,7 +720,7 @@ class Bringup:
 
     def leftovers(self, settle_s: float = 3.0) -> list[int]:
         """Processes of this run still alive after ``settle_s`` (descendants seen, members of their groups)."""
-        from lff_bringup.supervisor import group_members
+        from lff_bringup.bringup.supervisor import group_members
 
         def alive() -> list[int]:
             out = [p for p in self.seen if _alive(p)]

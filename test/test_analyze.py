@@ -1,7 +1,7 @@
 """lff-analyze on synthetic bags (ROS-free): the metrics equal the lockstep's own, delays, remaps, figures.
 
 A lockstep run (the offline experiment's simulation) is written as a bag with the graph's topics
-(:func:`lff_bringup.analyze.write_run_bag`: master/slave state, operator target, port energies received
+(:func:`lff_bringup.bag.analyze.write_run_bag`: master/slave state, operator target, port energies received
 15 ms later, channel stats, parameter snapshots, a live parameter change). Analysing that bag must give
 the same ``metrics.summarize`` numbers as ``lockstep.compute_run_metrics`` on the run itself: the same
 code path the live bringup summary uses, fed from the bag.
@@ -19,11 +19,11 @@ pytest.importorskip("mcap")
 pytest.importorskip("rosbags")
 pytest.importorskip("matplotlib")
 
-from lff_bringup import analyze as A  # noqa: E402
-from lff_bringup.bagio import BagWriter, check_bag, qos_dict  # noqa: E402
+from lff_bringup.bag import analyze as A  # noqa: E402
+from lff_bringup.bag.bagio import BagWriter, check_bag, qos_dict  # noqa: E402
 from lff_bringup.config import resolve_graph  # noqa: E402
-from lff_bringup.lockstep import run_lockstep  # noqa: E402
-from lff_bringup.plots import plot_fig15, plot_run  # noqa: E402
+from lff_bringup.offline.lockstep import run_lockstep  # noqa: E402
+from lff_bringup.offline.plots import plot_fig15, plot_run  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -89,7 +89,7 @@ def test_delay_parameter_changes_and_channel_stats(full_bag) -> None:
 
 def test_force_threshold_phases_without_the_operator_target(full_run, tmp_path) -> None:
     """Without /lff/operator/target the phases come from |F_e| (metrics.contact_mask), as summarize does."""
-    from lff_bringup.lockstep import SimResult, compute_run_metrics
+    from lff_bringup.offline.lockstep import SimResult, compute_run_metrics
 
     bag = tmp_path / "nophase"
     A.write_run_bag(bag, full_run.series, full_run.values)
@@ -137,7 +137,7 @@ def test_remapped_raw_topics_of_another_setup(tmp_path) -> None:
     assert run.method == "unknown"  # no parameters, no MasterState: both violation figures, the larger reported
     assert run.extra["device_model_source"].startswith("declared defaults")
     m = A.run_metrics(run)
-    from lff_bringup.metrics import MetricParams, contact_mask
+    from lff_bringup.offline.metrics import MetricParams, contact_mask
 
     contact = contact_mask(f_e, 1e-3, MetricParams())
     err = f_e - f_h

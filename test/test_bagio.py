@@ -1,4 +1,4 @@
-"""ROS-free tests of lff_bringup.bagio: the rosbag2 (Jazzy v9, MCAP) writer, recovery and the fast reader.
+"""ROS-free tests of lff_bringup.bag.bagio: the rosbag2 (Jazzy v9, MCAP) writer, recovery and the fast reader.
 
 Messages are serialized with ``rosbags`` (no rclpy), so these run on any machine with the analysis extras.
 Compatibility is checked against what Jazzy's rosbag2 reads (PLATFORM.md, "rosbag2 files without rosbag2"):
@@ -24,8 +24,8 @@ pytest.importorskip("rosbags")
 from mcap.reader import make_reader  # noqa: E402
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore  # noqa: E402
 
-from lff_bringup import bagio  # noqa: E402
-from lff_bringup.bagio import (  # noqa: E402
+from lff_bringup.bag import bagio  # noqa: E402
+from lff_bringup.bag.bagio import (  # noqa: E402
     METADATA_V9_KEYS,
     QOS_KEYS,
     TOPIC_METADATA_KEYS,

@@ -1,5 +1,5 @@
 """Channel TDPA (TDPN bookkeeping, Artigas et al. 2011) of the P-Fc bilateral controller: the master side
-(``bilateral.master_channel_step``), the energy counters (``lff_channel.tdpn``), and the whole channel under
+(``bilateral.master_channel_step``), the energy counters (``lff_common.tdpn``), and the whole channel under
 random delay, jitter (with and without reordering) and loss (``lff_channel.delay_line``).
 
 Master side: F~_m = C2 F_c(t - T_b); power into the channel at the master port is F~_m V_m. Observer
@@ -15,7 +15,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from lff_channel.delay_line import DelayLine, DelayModel
-from lff_channel.tdpn import PortEnergyCounter
+from lff_common.tdpn import PortEnergyCounter
 from lff_master.core.bilateral import master_channel_step
 from lff_slave.core import SlaveController, SlaveControllerParams
 

@@ -22,7 +22,7 @@ import pytest
 
 pytest.importorskip("rclpy")
 
-from lff_bringup.supervisor import descendants, group_members  # noqa: E402
+from lff_bringup.bringup.supervisor import descendants, group_members  # noqa: E402
 
 pytestmark = pytest.mark.ros
 
@@ -30,7 +30,7 @@ pytestmark = pytest.mark.ros
 def _nodes_available() -> bool:
     import importlib.util
 
-    from lff_bringup.graph import NODES, class_path
+    from lff_bringup.bringup.graph import NODES, class_path
 
     try:
         return all(importlib.util.find_spec(class_path(s).split(":")[0]) is not None for s in NODES.values())
@@ -170,7 +170,7 @@ def _child_pid(b: Bringup, node: str) -> int:
             cmd = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
         except OSError:
             continue
-        if b"lff_bringup.graph" in cmd and b"run" in cmd:
+        if b"lff_bringup.bringup.graph" in cmd and b"run" in cmd:
             i = cmd.index(b"run")
             if i + 1 < len(cmd) and node.encode() in cmd[i + 1].split(b","):
                 return pid
@@ -238,7 +238,7 @@ def test_invalid_config_file_key(run, tmp_path: Path) -> None:
 # ------------------------------------------------------------------------------------------- live runs
 def _offline(values_overrides: dict | None = None, delay_extra_s: float = 0.0) -> dict:
     from lff_bringup.config import DEFAULT_CONFIG, load_config_file, resolve_graph
-    from lff_bringup.lockstep import run_lockstep
+    from lff_bringup.offline.lockstep import run_lockstep
 
     overrides = load_config_file(DEFAULT_CONFIG) if DEFAULT_CONFIG.is_file() else {}
     overrides = {k: dict(v) for k, v in overrides.items()}

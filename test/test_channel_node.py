@@ -29,7 +29,7 @@ from rclpy.clock import Clock, ClockType  # noqa: E402
 from rclpy.context import Context  # noqa: E402
 from rclpy.experimental import EventsExecutor  # noqa: E402
 
-from lff_channel.qos import CONTROL_PUB_QOS, CONTROL_SUB_QOS, RELAY_SUB_QOS  # noqa: E402
+from lff_common.qos import CONTROL_PUB_QOS, CONTROL_SUB_QOS, RELAY_SUB_QOS  # noqa: E402
 
 pytestmark = pytest.mark.ros
 

@@ -43,13 +43,13 @@ CHILD = textwrap.dedent(
     import numpy as np
     import lff_channel
     import lff_channel.delay_line
-    import lff_channel.tdpn
+    import lff_common.tdpn
     import lff_master.core
     import lff_slave.core
-    import lff_bringup.lockstep
+    import lff_bringup.offline.lockstep
     from lff_bringup.config import resolve_graph
 
-    result = lff_bringup.lockstep.run_lockstep(resolve_graph({{}}), duration_s=0.2)
+    result = lff_bringup.offline.lockstep.run_lockstep(resolve_graph({{}}), duration_s=0.2)
     s = result.series
     ros = sorted(m for m in sys.modules if m.split(".")[0] in BLOCKED and sys.modules[m] is not None)
     print(json.dumps({{
@@ -57,7 +57,7 @@ CHILD = textwrap.dedent(
         "finite": bool(all(np.isfinite(v).all() for v in s.values())),
         "t_last": float(s["t"][-1]),
         "ros_modules": ros,
-        "qos_loaded": "lff_channel.qos" in sys.modules,
+        "qos_loaded": "lff_common.qos" in sys.modules,
         "metrics": sorted(result.metrics),
     }}))
     """
@@ -84,12 +84,12 @@ def test_core_runs_200_lockstep_ticks_without_rclpy(child_report: dict) -> None:
 
 def test_no_ros_module_was_loaded(child_report: dict) -> None:
     assert child_report["ros_modules"] == []
-    assert not child_report["qos_loaded"]  # lff_channel.qos imports rclpy: the core must not import it
+    assert not child_report["qos_loaded"]  # lff_common.qos imports rclpy: the core must not import it
 
 
 def test_the_block_really_blocks() -> None:
     """Control: a module that imports rclpy fails under the same block (so the test above can fail)."""
-    code = CHILD.split("import numpy as np")[0] + "import lff_channel.qos\n"
+    code = CHILD.split("import numpy as np")[0] + "import lff_common.qos\n"
     proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert proc.returncode != 0
     assert "ImportError" in proc.stderr or "ModuleNotFoundError" in proc.stderr

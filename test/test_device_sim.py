@@ -15,7 +15,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from lff_channel.jit import kernel
+from lff_common.jit import kernel
 from lff_master.core.device_sim import (
     DeviceModelError,
     DeviceSim,

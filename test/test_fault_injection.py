@@ -53,7 +53,7 @@ from rclpy.context import Context  # noqa: E402
 from rclpy.experimental import EventsExecutor  # noqa: E402
 
 from lff_interfaces.msg import MasterState, OperatorTarget, SlaveState  # noqa: E402
-from lff_master.core.safety import SEQ_RATE_FACTOR, SEQ_SLACK_S, InputValidator, SeqWindow  # noqa: E402
+from lff_common.safety import SEQ_RATE_FACTOR, SEQ_SLACK_S, InputValidator, SeqWindow  # noqa: E402
 
 pytestmark = pytest.mark.ros
 
@@ -204,7 +204,7 @@ def _slave_states(rec: fi.Recorder) -> dict[str, np.ndarray]:
 
 def _moving(rec: fi.Recorder) -> bool:
     """The newest force command is not zero (the operator moves the handle)."""
-    from lff_channel.msg_convert import parse_wrench_stamped
+    from lff_common.msg_convert import parse_wrench_stamped
 
     data = rec.data[fi.T_CMD]
     return bool(data) and abs(parse_wrench_stamped(data[-1][1], 1)[2][0]) > 0.3
@@ -309,8 +309,8 @@ def test_bogus_seq_is_rejected_and_does_not_block_the_stream() -> None:
 def test_bringup_stops_the_master_controller_first() -> None:
     """ROS-free: bringup's isolate stop stages put the process hosting master_controller first (alone or
     in a group), the device sim and the remote side next, the recorder last."""
-    from lff_bringup.bringup import STOP_STAGES
-    from lff_bringup.supervisor import Supervisor
+    from lff_bringup.bringup.cli import STOP_STAGES
+    from lff_bringup.bringup.supervisor import Supervisor
 
     sup = Supervisor(Path("/tmp"))
     for name in ("lff_recorder", "channel+slave", "master_device_sim+master_controller", "other"):
@@ -501,7 +501,7 @@ def test_stopped_ft_stream_fades_the_command_within_timeout_plus_fade(ros, bring
                             fi.T_FT: WrenchStamped})
     ex.add_node(rec.node)
 
-    from lff_channel.msg_convert import parse_wrench_stamped
+    from lff_common.msg_convert import parse_wrench_stamped
 
     seen = {"i": 0, "last": None, "gaps": 0, "after": 0}
 

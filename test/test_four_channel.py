@@ -9,8 +9,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from lff_bringup.experiment import case_values, load_cases
-from lff_bringup.lockstep import ENGINES, SERIES, run_lockstep
+from lff_bringup.offline.experiment import case_values, load_cases
+from lff_bringup.offline.lockstep import ENGINES, SERIES, run_lockstep
 from lff_master.core.controller import MasterController, MasterInputs, MasterParamError, MasterParams
 from lff_master.core.gain_schedule import GainScheduleParams
 from lff_master.core.passivity import PassivityParams

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
-from lff_channel import jit
-from lff_channel.jit import cache_dir, kernel
+from lff_common import jit
+from lff_common.jit import cache_dir, kernel
 
 
 def _tree(tmp_path: Path) -> Path:

@@ -9,7 +9,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from lff_bringup.metrics import max_drawdown, perceived_port_dissipation
+from lff_bringup.offline.metrics import max_drawdown, perceived_port_dissipation
 from lff_master.core import GainScheduleParams, MasterController, MasterInputs, MasterParams, PassivityParams
 
 M, B = 4.0, 2.0  # the device's true inertia and damping = the controller's model here

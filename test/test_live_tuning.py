@@ -26,7 +26,7 @@ lff_msgs = pytest.importorskip("lff_interfaces.msg")
 from rclpy.context import Context  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 
-from lff_channel.qos import CONTROL_SUB_QOS  # noqa: E402
+from lff_common.qos import CONTROL_SUB_QOS  # noqa: E402
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -47,7 +47,7 @@ def _env() -> dict[str, str]:
 
 
 def lff_param(*args: str, timeout: float = 30.0) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "lff_bringup.param_cli", "--timeout", "10", *args],
+    return subprocess.run([sys.executable, "-m", "lff_bringup.params.cli", "--timeout", "10", *args],
                           env=_env(), capture_output=True, text=True, timeout=timeout)
 
 

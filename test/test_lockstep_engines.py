@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from lff_bringup.config import resolve_graph
-from lff_bringup.experiment import case_values, load_cases
-from lff_bringup.lockstep import ENGINES, SERIES, run_lockstep
+from lff_bringup.offline.experiment import case_values, load_cases
+from lff_bringup.offline.lockstep import ENGINES, SERIES, run_lockstep
 
 NOISY_LINK = {
     "master_device_sim": {"sensor.noise_std": 0.2, "sensor.bias": 0.5},

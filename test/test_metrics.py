@@ -1,4 +1,4 @@
-"""Run metrics (lff_bringup.metrics) on synthetic signals with known answers."""
+"""Run metrics (lff_bringup.offline.metrics) on synthetic signals with known answers."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from lff_bringup.metrics import (
+from lff_bringup.offline.metrics import (
     MetricParams,
     contact_mask,
     hf_rms,

@@ -1,4 +1,4 @@
-"""The raw CDR packers of ``lff_channel.msg_convert`` write exactly what rclpy serialises for the same
+"""The raw CDR packers of ``lff_common.msg_convert`` write exactly what rclpy serialises for the same
 message: byte-equal to ``serialize_message`` (with its padding bytes zeroed: rmw_fastrtps leaves padding
 uninitialised and its buffer longer than the message) for random contents, and deserialised back to an
 equal message. The padding is found by walking rclpy's own bytes with the message's field types (rosidl
@@ -14,7 +14,7 @@ import pytest
 
 pytestmark = pytest.mark.ros
 
-from lff_channel.msg_convert import (  # noqa: E402
+from lff_common.msg_convert import (  # noqa: E402
     MASTER_STATE_ARRAYS,
     SLAVE_STATE_ARRAYS,
     MasterStatePacker,

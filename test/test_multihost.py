@@ -2,7 +2,7 @@
 
 What runs (docs/multihost.md):
 - netem/netns alone (no ROS): the relay's measured one-way delay, jitter, loss and order, with the UDP
-  probe of :mod:`lff_bringup.netns`.
+  probe of :mod:`lff_bringup.net.netns`.
 - DDS across a link (rclpy ping-pong, this file run as a script in each namespace): discovery with
   ``ROS_AUTOMATIC_DISCOVERY_RANGE`` SUBNET / LOCALHOST / OFF and ``ROS_STATIC_PEERS``, with multicast
   blocked on the link (a network without multicast), and that the samples really travel as UDP over the
@@ -12,7 +12,7 @@ What runs (docs/multihost.md):
   same config; (2) 15 ms +- 3 ms real link delay each way (relay) and 1 % loss (nftables) with the channel's
   own emulated delay on top: stable, passive (observers >= -1e-9 J), RMSE reported against (1).
 
-Every namespace, link and process is made by a :class:`lff_bringup.netns.Topology` and deleted by its
+Every namespace, link and process is made by a :class:`lff_bringup.net.netns.Topology` and deleted by its
 context manager (processes by process group first), also when an assertion fails. Every wait is bounded.
 """
 
@@ -34,8 +34,8 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "src"))
 
-from lff_bringup import netns as N  # noqa: E402
-from lff_bringup.netem import DelayProcess, DirectionConfig  # noqa: E402
+from lff_bringup.net import netns as N  # noqa: E402
+from lff_bringup.net.netem import DelayProcess, DirectionConfig  # noqa: E402
 
 _MISSING = N.missing_requirements(need_nft=False)
 needs_netns = pytest.mark.skipif(bool(_MISSING), reason=f"network namespaces need: {', '.join(_MISSING)}")
@@ -649,7 +649,7 @@ def _offline(extra_delay_s: float) -> dict:
     """Offline lockstep metrics of the default config with the channel delay increased by ``extra_delay_s``
     per direction (the reference of a live run whose loop has that much more delay)."""
     from lff_bringup.config import DEFAULT_CONFIG, load_config_file, resolve_graph
-    from lff_bringup.lockstep import run_lockstep
+    from lff_bringup.offline.lockstep import run_lockstep
 
     overrides = load_config_file(DEFAULT_CONFIG) if DEFAULT_CONFIG.is_file() else {}
     values = resolve_graph({k: dict(v) for k, v in overrides.items()})
@@ -667,7 +667,7 @@ _NODES_MISSING: list[str] = []
 try:
     import importlib.util as _ilu
 
-    for _mod in ("lff_bringup.bringup", "lff_master.master_controller_node", "lff_master.master_device_sim_node",
+    for _mod in ("lff_bringup.bringup.cli", "lff_master.master_controller_node", "lff_master.master_device_sim_node",
                  "lff_slave.slave_node", "lff_channel.channel_node", "lff_interfaces.msg"):
         if _ilu.find_spec(_mod) is None:
             _NODES_MISSING.append(_mod)

@@ -14,8 +14,8 @@ rclpy = pytest.importorskip("rclpy")
 from rclpy.context import Context  # noqa: E402
 
 from lff_bringup.config import NODE_SPECS  # noqa: E402
-from lff_bringup.param_docs import README, render  # noqa: E402
-from lff_channel.ros_params import PARAMETER_TYPES  # noqa: E402
+from lff_bringup.params.docs import README, render  # noqa: E402
+from lff_common.ros_params import PARAMETER_TYPES  # noqa: E402
 
 NODE_CLASSES = {
     "master_controller": "lff_master.master_controller_node:MasterControllerNode",
@@ -62,4 +62,4 @@ def test_readme_parameter_tables_are_generated_from_the_specs() -> None:
     text = README.read_text()
     for node in NODE_SPECS:
         assert f"<!-- params:{node} -->" in text, f"README has no parameter table for {node}"
-    assert render(text) == text, "README parameter tables are stale: python -m lff_bringup.param_docs --write"
+    assert render(text) == text, "README parameter tables are stale: python -m lff_bringup.params.docs --write"

@@ -29,7 +29,7 @@ from std_msgs.msg import Bool  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
 from lff_channel.params import DEFAULT_TOPICS  # noqa: E402
-from lff_channel.qos import CONTROL_PUB_QOS, CONTROL_SUB_QOS, LATCHED_QOS  # noqa: E402
+from lff_common.qos import CONTROL_PUB_QOS, CONTROL_SUB_QOS, LATCHED_QOS  # noqa: E402
 from lff_interfaces.msg import MasterState  # noqa: E402
 
 pytestmark = pytest.mark.ros

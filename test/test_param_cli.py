@@ -1,7 +1,7 @@
-"""Tests for lff-param (lff_bringup.param_cli) and lff_bringup.param_client.
+"""Tests for lff-param (lff_bringup.params.cli) and lff_bringup.params.client.
 
 The ``ros`` tests start ``test/param_target_node.py`` in a subprocess and run
-the CLI as ``python -m lff_bringup.param_cli``; the rest are pure.
+the CLI as ``python -m lff_bringup.params.cli``; the rest are pure.
 """
 
 from __future__ import annotations
@@ -23,8 +23,8 @@ pytest.importorskip("rcl_interfaces")
 
 from rcl_interfaces.msg import ParameterType, ParameterValue  # noqa: E402
 
-from lff_bringup.param_cli import format_yaml_value, split_ros_args  # noqa: E402
-from lff_bringup.param_client import (  # noqa: E402
+from lff_bringup.params.cli import format_yaml_value, split_ros_args  # noqa: E402
+from lff_bringup.params.client import (  # noqa: E402
     NodeNotFoundError,
     ParamClientError,
     ParamFileError,
@@ -205,9 +205,9 @@ def target(target_process: Tuple[str, "subprocess.Popen[str]"]) -> str:
 
 
 def cli(env: Dict[str, str], *args: str, timeout: str = CLI_TIMEOUT) -> subprocess.CompletedProcess[str]:
-    """Run ``python -m lff_bringup.param_cli --timeout T ARGS`` (bounded)."""
+    """Run ``python -m lff_bringup.params.cli --timeout T ARGS`` (bounded)."""
     return subprocess.run(
-        [sys.executable, "-m", "lff_bringup.param_cli", "--timeout", timeout, *args],
+        [sys.executable, "-m", "lff_bringup.params.cli", "--timeout", timeout, *args],
         env=env,
         capture_output=True,
         text=True,

@@ -1,4 +1,4 @@
-"""ROS-free parameter specifications (lff_channel.paramspec): kinds, validation, resolve, README tables."""
+"""ROS-free parameter specifications (lff_common.paramspec): kinds, validation, resolve, README tables."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from lff_channel.paramspec import ParamSpec, ParamValueError, markdown_table, resolve, validate_value
+from lff_common.paramspec import ParamSpec, ParamValueError, markdown_table, resolve, validate_value
 
 GAIN = ParamSpec("gain.alpha_max", 1.4, "Maximum gain", "1", 0.0, 10.0)
 COUNT = ParamSpec("n_dof", 1, "Degrees of freedom", "", 1, 6, read_only=True)

@@ -18,7 +18,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from lff_bringup.metrics import max_drawdown, perceived_port_dissipation
+from lff_bringup.offline.metrics import max_drawdown, perceived_port_dissipation
 from lff_master.core.controller import MasterController, MasterInputs, MasterParamError, MasterParams
 from lff_master.core.device_sim import HapticDeviceParams
 from lff_master.core.gain_schedule import GainScheduleParams

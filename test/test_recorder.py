@@ -1,6 +1,6 @@
 """The recorder as a process: every message at 1 kHz, SIGINT/SIGTERM finalise, kill -9 + recover, parameters.
 
-The recorder (``python -m lff_bringup.recorder_node`` / ``lff_bringup.bag_cli record``) runs in a subprocess
+The recorder (``python -m lff_bringup.bag.recorder_node`` / ``lff_bringup.bag.cli record``) runs in a subprocess
 on this run's ROS_DOMAIN_ID; this process publishes with the graph's publisher QoS (CONTROL_PUB_QOS:
 RELIABLE, KEEP_LAST 10) and sequence numbers in the payload. Waits are bounded and event based: matching
 (``get_subscription_count``), ``wait_for_all_acked`` before stopping the recorder, the recorder's exit.
@@ -33,8 +33,8 @@ from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 
-from lff_bringup.bagio import BagReader, bag_info, check_bag, read_metadata_yaml, recover  # noqa: E402
-from lff_channel.qos import CONTROL_PUB_QOS  # noqa: E402
+from lff_bringup.bag.bagio import BagReader, bag_info, check_bag, read_metadata_yaml, recover  # noqa: E402
+from lff_common.qos import CONTROL_PUB_QOS  # noqa: E402
 
 lff_msgs = pytest.importorskip("lff_interfaces.msg")
 PortEnergy, MasterState = lff_msgs.PortEnergy, lff_msgs.MasterState
@@ -70,7 +70,7 @@ def _start(cmd: list[str], log: Path) -> subprocess.Popen:
 
 
 def _recorder(bag: Path, log: Path, *ros_args: str) -> subprocess.Popen:
-    return _start([sys.executable, "-m", "lff_bringup.recorder_node", "--ros-args", "-p", f"bag:={bag}",
+    return _start([sys.executable, "-m", "lff_bringup.bag.recorder_node", "--ros-args", "-p", f"bag:={bag}",
                    "-p", "parameter_timeout_s:=1.0", *ros_args], log)
 
 
@@ -269,7 +269,7 @@ def test_kill9_loses_at_most_about_a_second_and_recovers(tmp_path: Path, procs: 
 
 
 def test_parameters_and_live_changes_are_recorded(tmp_path: Path, procs: list, context: Context) -> None:
-    from lff_bringup.param_client import ParamSession
+    from lff_bringup.params.client import ParamSession
 
     name = f"rec_target_{uuid.uuid4().hex[:6]}"
     ns = "/lff_test"
@@ -338,7 +338,7 @@ def test_bag_cli_records_only_the_listed_topics(tmp_path: Path, procs: list, sou
     bag = tmp_path / "listed"
     log = tmp_path / "cli.log"
     wrench, twist = list(source.topics)[:2]
-    procs.append(rec := _start([sys.executable, "-m", "lff_bringup.bag_cli", "record", "-o", str(bag), wrench,
+    procs.append(rec := _start([sys.executable, "-m", "lff_bringup.bag.cli", "record", "-o", str(bag), wrench,
                                 "--no-parameters", "--flush-period", "0.2"], log))
     deadline = time.monotonic() + 30.0
     while source.pubs[wrench].get_subscription_count() == 0:

@@ -7,7 +7,7 @@ import json
 import pytest
 
 from lff_bringup.config import DEFAULT_CONFIG, load_config_file
-from lff_bringup.experiment import case_values, check_claims, load_cases, main, run_cases
+from lff_bringup.offline.experiment import case_values, check_claims, load_cases, main, run_cases
 
 PAPER_CASES = (
     "fig4_const_nodelay",

@@ -1,4 +1,4 @@
-"""The ROS-free safety layer (lff_master.core.safety): validators, watchdog fades on a simulated clock,
+"""The ROS-free safety layer (lff_common.safety): validators, watchdog fades on a simulated clock,
 re-engagement, the e-stop latch and the state machine."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from lff_master.core.controller import MasterController, MasterInputs, MasterParams
-from lff_master.core.safety import (
+from lff_common.safety import (
     ACTIVE,
     ESTOP,
     FAULT,
@@ -270,7 +270,7 @@ def test_fade_reaches_zero_on_the_actuator_command():
 from hypothesis import given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
-from lff_channel.msg_convert import (  # noqa: E402
+from lff_common.msg_convert import (  # noqa: E402
     MalformedMessage,
     PortEnergyPacker,
     WrenchStampedPacker,

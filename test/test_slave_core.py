@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from lff_channel.jit import kernel
+from lff_common.jit import kernel
 from lff_slave.core import (
     SlaveController,
     SlaveControllerParams,

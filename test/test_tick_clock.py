@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from lff_channel.tick_clock import TickClock, TickClockError
+from lff_common.tick_clock import TickClock, TickClockError
 from lff_master.core.controller import MasterController, MasterInputs, MasterParamError, MasterParams
 
 P = 0.001

@@ -12,7 +12,7 @@ from typing import Any
 import yaml
 
 from lff_channel.params import CHANNEL_PARAMS
-from lff_channel.paramspec import ParamSpec, ParamValueError, Value, resolve
+from lff_common.paramspec import ParamSpec, ParamValueError, Value, resolve
 from lff_master.params import MASTER_CONTROLLER_PARAMS, MASTER_DEVICE_SIM_PARAMS
 from lff_slave.params import SLAVE_PARAMS
 

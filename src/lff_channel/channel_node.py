@@ -36,11 +36,11 @@ from rclpy.subscription import Subscription
 from rclpy.timer import Timer
 
 from lff_channel.delay_line import ChannelConfigError, DelayLine, DelayModel, Delivered
-from lff_channel.node_support import raw_publish
+from lff_common.node_support import raw_publish
 from lff_channel.params import CHANNEL_PARAMS, DIRECTIONS
 from lff_channel.params import DEFAULT_TOPICS as _SPEC_TOPICS
-from lff_channel.qos import CONTROL_PUB_QOS, DIAGNOSTICS_QOS, RELAY_SUB_QOS
-from lff_channel.ros_params import declare_specs
+from lff_common.qos import CONTROL_PUB_QOS, DIAGNOSTICS_QOS, RELAY_SUB_QOS
+from lff_common.ros_params import declare_specs
 
 __all__ = ["ChannelNode", "DIRECTIONS", "DEFAULT_TOPICS", "import_message_type", "main"]
 

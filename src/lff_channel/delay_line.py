@@ -9,7 +9,7 @@ the payloads are serialized messages), so both see the same channel.
 Without reordering, delivery times are made monotonic (a packet never overtakes an earlier one: it waits
 for it, as a FIFO link does); with reordering, each packet keeps its own delay.
 
-The per-packet arithmetic is a set of kernels (:mod:`lff_channel.jit`): :func:`delivery_time_kernel`
+The per-packet arithmetic is a set of kernels (:mod:`lff_common.jit`): :func:`delivery_time_kernel`
 (loss draw, nominal delay, jitter draw, FIFO clamp) and :func:`nominal_delay_kernel`. The compiled
 lockstep, which sends one packet per tick and direction with ``seq`` = tick index, keeps its pending
 packets in an array-backed min-heap (:func:`queue_push` / :func:`queue_pop_ready`) that hands them out in
@@ -27,7 +27,7 @@ from typing import Generic, TypeVar
 import numpy as np
 from numpy.typing import NDArray
 
-from .jit import kernel
+from lff_common.jit import kernel
 
 __all__ = [
     "ChannelConfigError",

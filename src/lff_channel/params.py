@@ -6,7 +6,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from .delay_line import MAX_DELAY_S, DelayModel
-from .paramspec import ParamSpec
+from lff_common.paramspec import ParamSpec
 
 __all__ = ["CHANNEL_PARAMS", "DIRECTIONS", "delay_model_from_values", "direction_specs"]
 

@@ -1,11 +1,11 @@
 """The ``master_controller`` node: the master side of the teleoperation loop at ``rate_hz`` (1 kHz).
 
-Per tick, exactly like the offline lockstep simulation (``lff_bringup.lockstep``), one call of the core's
+Per tick, exactly like the offline lockstep simulation (``lff_bringup.offline.lockstep``), one call of the core's
 :meth:`~lff_master.core.controller.MasterController.step` with the parameter snapshot in force:
 
 - inputs: the newest handle F/T sample (``None`` when no new sample arrived since the last tick: the
   conditioner holds), the newest device twist V_m, and the newest slave data received (F_c, F_e, E_in^S),
-  each validated on arrival (:mod:`lff_master.core.safety`; rejected samples are counted, the last good
+  each validated on arrival (:mod:`lff_common.safety`; rejected samples are counted, the last good
   value is held);
 - safety: the supervisor's fade (F/T / twist watchdogs, e-stop), slave_fade, alpha_scale and
   extra damping (slave-data watchdog fallback) go into ``MasterInputs``;
@@ -32,7 +32,7 @@ from geometry_msgs.msg import Twist, WrenchStamped
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.node import Node
 
-from lff_channel.msg_convert import (
+from lff_common.msg_convert import (
     MasterStatePacker,
     PortEnergyPacker,
     TwistPacker,
@@ -40,14 +40,14 @@ from lff_channel.msg_convert import (
     parse_twist,
     parse_wrench_stamped,
 )
-from lff_channel.node_support import ControlNode, EstopInterface, energy_callback, raw_publish, run_node, sample_callback
-from lff_channel.qos import CONTROL_PUB_QOS, CONTROL_SUB_QOS, DIAGNOSTICS_QOS
-from lff_channel.ros_params import ParamSnapshot, Snapshot
+from lff_common.node_support import ControlNode, EstopInterface, energy_callback, raw_publish, run_node, sample_callback
+from lff_common.qos import CONTROL_PUB_QOS, CONTROL_SUB_QOS, DIAGNOSTICS_QOS
+from lff_common.ros_params import ParamSnapshot, Snapshot
 from lff_interfaces.msg import MasterState, PortEnergy
 
 from .core.controller import MasterController, MasterInputs, MasterParams
 from .core.controller import warm_up as warm_up_kernels
-from .core.safety import InputValidator, SafetyParams, SafetySupervisor, SeqWindow
+from lff_common.safety import InputValidator, SafetyParams, SafetySupervisor, SeqWindow
 from .params import MASTER_CONTROLLER_PARAMS, master_params_from_values, safety_params_from_values
 
 __all__ = ["MasterControllerNode", "MasterConfig", "build_master_config", "TRACE_FIELDS", "main"]

@@ -2,7 +2,7 @@
 paper's trajectory and the handle F/T sensor, at ``rate_hz`` (1 kHz). Replaced by the device driver in
 hardware mode.
 
-Per tick (the lockstep simulation's device part, ``lff_bringup.lockstep``): integrate the device over the
+Per tick (the lockstep simulation's device part, ``lff_bringup.offline.lockstep``): integrate the device over the
 last tick with the newest force command received (the controller's answer to the previous sensor
 sample), then sense and publish the handle F/T wrench F_h (``/lff/master/ft_wrench``, frame
 ``ft_frame_id``), the device twist V_m (``/lff/master/device_twist``) and the operator's target
@@ -29,21 +29,21 @@ from rclpy._rclpy_pybind11 import RCLError
 from rclpy.node import Node
 from std_srvs.srv import Trigger
 
-from lff_channel.msg_convert import (
+from lff_common.msg_convert import (
     MalformedMessage,
     OperatorTargetPacker,
     TwistPacker,
     WrenchStampedPacker,
     parse_wrench_stamped,
 )
-from lff_channel.node_support import ControlNode, raw_publish, run_node
-from lff_channel.qos import CONTROL_PUB_QOS, CONTROL_SUB_QOS
-from lff_channel.ros_params import ParamSnapshot, Snapshot
+from lff_common.node_support import ControlNode, raw_publish, run_node
+from lff_common.qos import CONTROL_PUB_QOS, CONTROL_SUB_QOS
+from lff_common.ros_params import ParamSnapshot, Snapshot
 from lff_interfaces.msg import OperatorTarget
 
 from .core.device_sim import DeviceSim, FTSensorParams, HapticDeviceParams, OperatorParams, Trajectory
 from .core.device_sim import warm_up as warm_up_kernels
-from .core.safety import InputValidator
+from lff_common.safety import InputValidator
 from .params import MASTER_DEVICE_SIM_PARAMS, device_models_from_values, trajectory_from_values
 
 __all__ = ["MasterDeviceSimNode", "DeviceSimConfig", "build_device_sim_config", "phase_at", "TRACE_FIELDS", "main"]

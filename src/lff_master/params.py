@@ -6,14 +6,14 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from lff_channel.paramspec import ParamSpec
+from lff_common.paramspec import ParamSpec
 
 from .core.controller import ARCHITECTURES, MasterParams
 from .core.device_sim import FTSensorParams, HapticDeviceParams, OperatorParams, Trajectory, paper_trajectory
 from .core.ft_conditioning import FTConditioningParams
 from .core.gain_schedule import SCHEDULES, GainScheduleParams
 from .core.passivity import PASSIVITY_METHODS, PassivityParams
-from .core.safety import MAX_FADE_TIME_S, SafetyParams
+from lff_common.safety import MAX_FADE_TIME_S, SafetyParams
 
 __all__ = [
     "MASTER_CONTROLLER_PARAMS",
@@ -60,7 +60,7 @@ MASTER_CONTROLLER_PARAMS: list[ParamSpec] = COMMON + [
 ]
 
 # Frames, input validation, watchdogs, fades and e-stop of the master controller (issue 6,
-# lff_master.core.safety). Frame ids are read-only: they are what the graph was wired for.
+# lff_common.safety). Frame ids are read-only: they are what the graph was wired for.
 SAFETY_PARAMS: list[ParamSpec] = [
     ParamSpec("ft_frame_id", "lff_handle_ft", "Expected header.frame_id of the handle F/T wrench (empty: any)", read_only=True),
     ParamSpec("command_frame_id", "lff_handle", "header.frame_id of the force command; the device twist is expressed in it too", read_only=True),

@@ -30,8 +30,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from lff_channel.jit import kernel
-from lff_channel.tdpn import PortEnergyCounter, energy_account
+from lff_common.jit import kernel
+from lff_common.tdpn import PortEnergyCounter, energy_account
 
 __all__ = [
     "FOLLOW_TICKS",

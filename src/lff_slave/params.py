@@ -5,8 +5,8 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from lff_channel.paramspec import ParamSpec
-from lff_master.core.safety import MAX_FADE_TIME_S, SafetyParams
+from lff_common.paramspec import ParamSpec
+from lff_common.safety import MAX_FADE_TIME_S, SafetyParams
 
 from .core import SlaveControllerParams, VirtualSlaveParams, VirtualWallParams
 
@@ -31,7 +31,7 @@ SLAVE_PARAMS: list[ParamSpec] = [
     ParamSpec("wall.damping", 0.0, "Virtual wall damping (sim mode)", "N s/m", 0.0, 1e4),
 ]
 
-# Frames, input validation, watchdogs, fades and e-stop of the slave (issue 6, lff_master.core.safety).
+# Frames, input validation, watchdogs, fades and e-stop of the slave (issue 6, lff_common.safety).
 SLAVE_SAFETY_PARAMS: list[ParamSpec] = [
     ParamSpec("frame_id", "lff_slave", "header.frame_id of the data sent to the master and of SlaveState", read_only=True),
     ParamSpec("safety.master_frame_id", "lff_master", "Expected header.frame_id of the data received from the master (empty: any)", read_only=True),

@@ -1,6 +1,6 @@
 """The ``slave`` node: the slave controller with the slave side of the channel TDPA at ``rate_hz``.
 
-Per tick, like the lockstep simulation's slave part (``lff_bringup.lockstep``): take the newest master data
+Per tick, like the lockstep simulation's slave part (``lff_bringup.offline.lockstep``): take the newest master data
 (x_cmd = ``PortEnergy.position`` and E_in^M of the newest sample by ``seq``, v_cmd = the newest twist, and
 the master's F_h from ``/lff/slave/from_master/wrench`` for the four-channel feedforward ``controller.c3``),
 measure the environment force, run :meth:`~lff_slave.core.SlaveController.step`, send V_s, F_e, F_c and the
@@ -14,7 +14,7 @@ slave port energy back, then move the slave:
   from V_s. The command stays at zero (state ``waiting``) until both robot inputs have arrived, validated,
   in the expected frame.
 
-Safety (:mod:`lff_master.core.safety`): every sample validated on arrival; master data silent beyond
+Safety (:mod:`lff_common.safety`): every sample validated on arrival; master data silent beyond
 ``safety.master_timeout_s`` -> v_cmd fades to 0 and x_cmd is held (the slave holds its position);
 robot inputs silent (hardware) or e-stop (``~/estop``, ``/lff/estop``) -> the applied force fades to 0.
 """
@@ -32,12 +32,12 @@ from geometry_msgs.msg import Twist, WrenchStamped
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.node import Node
 
-from lff_channel.msg_convert import PortEnergyPacker, SlaveStatePacker, TwistPacker, WrenchStampedPacker, parse_twist, parse_wrench_stamped
-from lff_channel.node_support import ControlNode, EstopInterface, energy_callback, raw_publish, run_node, sample_callback
-from lff_channel.qos import CONTROL_PUB_QOS, CONTROL_SUB_QOS, DIAGNOSTICS_QOS
-from lff_channel.ros_params import ParamSnapshot, Snapshot
+from lff_common.msg_convert import PortEnergyPacker, SlaveStatePacker, TwistPacker, WrenchStampedPacker, parse_twist, parse_wrench_stamped
+from lff_common.node_support import ControlNode, EstopInterface, energy_callback, raw_publish, run_node, sample_callback
+from lff_common.qos import CONTROL_PUB_QOS, CONTROL_SUB_QOS, DIAGNOSTICS_QOS
+from lff_common.ros_params import ParamSnapshot, Snapshot
 from lff_interfaces.msg import PortEnergy, SlaveState
-from lff_master.core.safety import InputValidator, SafetyParams, SafetySupervisor, SeqWindow
+from lff_common.safety import InputValidator, SafetyParams, SafetySupervisor, SeqWindow
 
 from .core import SlaveController, SlaveControllerParams, VirtualSlave, VirtualSlaveParams, VirtualWallParams, wall_force
 from .core import warm_up as warm_up_kernels

@@ -4,7 +4,7 @@ The slave sends back its coupling force F_c; the master renders F~_m = C2 F_c(t 
 environmental force feedback gain, eq. 2). With the channel TDPA on, an impedance-type passivity
 controller adds a damping beta V_m whenever this tick's output would take the master-side observer
 W_M = E_in^S(received) - E_out^M below zero, and the master's energy is booked after the PC has acted (TDPN, see
-``lff_channel.tdpn``).
+``lff_common.tdpn``).
 """
 
 from __future__ import annotations
@@ -12,8 +12,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from lff_channel.jit import kernel
-from lff_channel.tdpn import PortEnergyCounter, energy_account
+from lff_common.jit import kernel
+from lff_common.tdpn import PortEnergyCounter, energy_account
 
 __all__ = ["master_channel_step", "master_channel_kernel"]
 

@@ -11,7 +11,7 @@ Per tick (paper eq. 1-11):
   5. u <- alpha F_h - F~_m - gamma V_m: the actuator command (eq. 6, the human supplies F_h), then the
      output stage: fade factor (watchdogs), force saturation and force-rate limit.
 The node calls :meth:`MasterController.step` once per tick with a parameter snapshot; the step is one
-call of :func:`master_step_kernel` (compiled, ``lff_channel.jit``), which the offline lockstep's compiled
+call of :func:`master_step_kernel` (compiled, ``lff_common.jit``), which the offline lockstep's compiled
 loop calls directly on the same controller's state. A real-time tick that comes after one or more missed
 timer periods passes ``elapsed_ticks`` > 1: every integral of the step (x_m, the energies, the filter, the
 rate limits) then spans the time that really passed, so x_m, sent to the slave as x_cmd, does not drift
@@ -27,8 +27,8 @@ from functools import cached_property
 import numpy as np
 from numpy.typing import NDArray
 
-from lff_channel.jit import kernel
-from lff_channel.tdpn import PortEnergyCounter, energy_receive
+from lff_common.jit import kernel
+from lff_common.tdpn import PortEnergyCounter, energy_receive
 
 from .bilateral import master_channel_kernel
 from .ft_conditioning import FTConditioner, FTConditioningParams, ft_condition_kernel, within_bound

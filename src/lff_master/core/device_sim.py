@@ -20,7 +20,7 @@ from functools import cached_property
 import numpy as np
 from numpy.typing import NDArray
 
-from lff_channel.jit import kernel
+from lff_common.jit import kernel
 
 __all__ = [
     "DeviceModelError",

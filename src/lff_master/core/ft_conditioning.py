@@ -14,7 +14,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from lff_channel.jit import kernel
+from lff_common.jit import kernel
 
 __all__ = ["FTConditioningError", "FTConditioningParams", "FTConditioner", "ft_condition_kernel", "within_bound"]
 

@@ -18,7 +18,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from lff_channel.jit import kernel
+from lff_common.jit import kernel
 
 __all__ = ["ScheduleError", "GainScheduleParams", "SCHEDULES", "SCHEDULE_CODES", "evaluate_alpha", "alpha_kernel"]
 

@@ -6,14 +6,14 @@ and packet counters. Everything is made *inside* namespaces this module creates:
 - namespace names are unique per run: ``lff<pid>x<rand>_<suffix>`` (the pid lets :func:`sweep_stale`
   delete leftovers of dead runs, never those of a live process);
 - veth pairs are created with ``ip -n A link add ... peer ... netns B``, so they never exist in the root
-  namespace; taps are created by the relay (:mod:`lff_bringup.netem`) in its own namespace and moved;
+  namespace; taps are created by the relay (:mod:`lff_bringup.net.netem`) in its own namespace and moved;
 - addresses come from a private test range (``10.213.<link>.0/24``) and are only set on those links;
 - the root namespace's interfaces, routes and firewall are never touched.
 
 :class:`Topology` is a context manager that deletes everything it made (processes first, by process
 group, then namespaces; a veth or tap dies with its namespace / its relay) even when the body raised.
 
-A small UDP probe (``python -m lff_bringup.netns probe-server|probe-client``) measures one-way delay
+A small UDP probe (``python -m lff_bringup.net.netns probe-server|probe-client``) measures one-way delay
 in both directions, jitter, loss and reordering across a link (all namespaces share CLOCK_MONOTONIC).
 """
 
@@ -267,7 +267,7 @@ class Topology:
                    seed: int = 0, if_a: str = "lfft0", if_b: str = "lfft1",
                    relay_ns: str | None = None, ready_timeout_s: float = 15.0,
                    rt_priority: int = 10, nice: int = 0, wait: bool = True) -> Link:
-        """A tap-to-tap link through the user-space relay (:mod:`lff_bringup.netem`) in ``relay_ns``
+        """A tap-to-tap link through the user-space relay (:mod:`lff_bringup.net.netem`) in ``relay_ns``
         (created if None); delay/jitter/loss apply to each direction. ``rt_priority``: the relay's
         SCHED_FIFO priority (0: normal scheduling at ``nice``)."""
         n = self._next_subnet()
@@ -275,14 +275,14 @@ class Topology:
             relay_ns = self.add_ns(f"r{n}")
         ready = self.workdir / f"relay{n}.ready"
         stats = self.workdir / f"relay{n}.json"
-        argv = [sys.executable, "-m", "lff_bringup.netem", "--tap-a", if_a, "--tap-b", if_b,
+        argv = [sys.executable, "-m", "lff_bringup.net.netem", "--tap-a", if_a, "--tap-b", if_b,
                 "--netns-a", ns_a, "--netns-b", ns_b, "--delay", repr(delay_s), "--jitter", repr(jitter_s),
                 "--jitter-mode", jitter_mode, "--jitter-period", repr(jitter_period_s),
                 "--loss", repr(loss), "--seed", str(seed), "--rt-priority", str(rt_priority),
                 "--ready-file", str(ready), "--stats", str(stats)]
         env = dict(os.environ)
         env["PYTHONPATH"] = os.pathsep.join(
-            [str(Path(__file__).resolve().parent.parent)] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
+            [str(Path(__file__).resolve().parents[2])] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
         proc = self.spawn(relay_ns, argv, name=f"relay{n}", env=env, nice=nice)
         deadline = time.monotonic() + ready_timeout_s
         while not ready.exists():
@@ -504,13 +504,13 @@ def measure_link(topo: Topology, link: Link, count: int = 1000, interval_s: floa
     """Run the probe across ``link`` (client in ns_a, server in ns_b); return the client's stats."""
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join(
-        [str(Path(__file__).resolve().parent.parent)] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
+        [str(Path(__file__).resolve().parents[2])] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
     dur = count * interval_s + 5.0
-    srv = topo.spawn(link.ns_b, [sys.executable, "-m", "lff_bringup.netns", "probe-server", "--bind",
+    srv = topo.spawn(link.ns_b, [sys.executable, "-m", "lff_bringup.net.netns", "probe-server", "--bind",
                                  link.addr_b, "--port", str(port), "--duration", repr(dur)],
                      name=f"probe_srv_{port}", env=env)
     time.sleep(settle_s)  # the server binds its socket (a lost first probe only counts as loss)
-    cp = run([sys.executable, "-m", "lff_bringup.netns", "probe-client", "--server", link.addr_b,
+    cp = run([sys.executable, "-m", "lff_bringup.net.netns", "probe-client", "--server", link.addr_b,
               "--port", str(port), "--count", str(count), "--interval", repr(interval_s),
               "--linger", repr(linger_s)],
              netns=link.ns_a, timeout=dur + 30.0)
@@ -519,7 +519,7 @@ def measure_link(topo: Topology, link: Link, count: int = 1000, interval_s: floa
 
 
 def _main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m lff_bringup.netns")
+    p = argparse.ArgumentParser(prog="python -m lff_bringup.net.netns")
     sub = p.add_subparsers(dest="cmd", required=True)
     ps = sub.add_parser("probe-server")
     ps.add_argument("--bind", default="0.0.0.0")

@@ -211,7 +211,7 @@ def energy_callback(node: Any, key: str, seq_window: Any, plausible: Callable[..
     frame, stamp) -> negative cumulative energy: ``negative`` -> ``plausible(e_in, now_steady)`` (the
     power bound; returns None when plausible, else the bound in W): ``implausible`` -> with
     ``position_key``, ``PortEnergy.position`` checked by ``node._val[position_key]`` (the slave's x_cmd)
-    -> ``seq`` jump beyond the plausible window (:class:`~lff_master.core.safety.SeqWindow`): ``seq``
+    -> ``seq`` jump beyond the plausible window (:class:`~lff_common.safety.SeqWindow`): ``seq``
     (last, so a packet bad in its values is counted under them) -> ``accept(e_in, x)`` stores, seq taken,
     watchdog fed. Every rejection after the stamp checks takes back the acceptance (``undo_accept``), so
     a rejected packet never moves the stamp reference nor the seq."""
@@ -267,7 +267,7 @@ def energy_callback(node: Any, key: str, seq_window: Any, plausible: Callable[..
 
 class TickStats:
     """Tick periods (``time.perf_counter``) and compute times of one timer callback. With a
-    :class:`~lff_channel.tick_clock.TickClock`, ``begin()`` also sets :attr:`elapsed`: the nominal
+    :class:`~lff_common.tick_clock.TickClock`, ``begin()`` also sets :attr:`elapsed`: the nominal
     periods this tick stands for (1, or k after k - 1 periods the timer skipped)."""
 
     def __init__(self, window: int = _WINDOW, clock: TickClock | None = None) -> None:
@@ -355,7 +355,7 @@ class Trace:
 
 class EstopInterface:
     """``~/estop`` and ``~/reset`` (``std_srvs/Trigger``) and the latched ``/lff/estop`` (``std_msgs/Bool``,
-    true = stop) on ``node``, driving a :class:`~lff_master.core.safety.SafetySupervisor`.
+    true = stop) on ``node``, driving a :class:`~lff_common.safety.SafetySupervisor`.
 
     The e-stop latches until ``~/reset``; a reset is refused while the topic's last value is still true
     (publish false first), so a latched stop on the topic cannot be overridden by a service call alone.

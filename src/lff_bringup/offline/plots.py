@@ -127,7 +127,7 @@ def case_label(result: Mapping[str, Any], index: int = 0) -> str:
 def plot_fig15(results: list[dict], path: str | Path) -> Path:
     """Fig. 15: normalised RMSE of F_e - F_h per phase, one bar per case; saves a PNG, returns the path.
 
-    Each result needs ``nrmse_free`` and ``nrmse_contact`` (as :func:`lff_bringup.metrics.summarize` returns)
+    Each result needs ``nrmse_free`` and ``nrmse_contact`` (as :func:`lff_bringup.offline.metrics.summarize` returns)
     and a name (``label``, ``case`` or ``name``). Unstable runs (``stable`` False) are hatched; NaN
     (phase absent) bars are left empty.
     """

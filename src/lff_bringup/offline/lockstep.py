@@ -29,9 +29,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from lff_channel.delay_line import READY_TOLERANCE_S, DelayLine, delivery_time_kernel, queue_arrays, queue_pop_ready, queue_push
-from lff_channel.jit import kernel
+from lff_common.jit import kernel
 from lff_channel.params import delay_model_from_values
-from lff_channel.tdpn import energy_receive
+from lff_common.tdpn import energy_receive
 from lff_master.core.controller import (
     N_MASTER_OUT, O_ALPHA, O_ALPHA_DOT, O_BETA, O_E_IN, O_E_OBS_GAIN, O_F_H, O_F_M, O_FORCE_COMMAND, O_GAMMA,
     O_P_OBS, O_V_M, O_W_M, O_X_M, MasterController, MasterInputs, master_step_kernel,
@@ -370,10 +370,10 @@ def phase_mask(traj: Trajectory, t: FloatArray) -> NDArray[np.bool_]:
 def warm_up() -> float:
     """Compile every kernel of the core, or load it from the on-disk cache, by running both engines for a
     few ticks with and without the random parts (sensor noise, jitter, loss); returns the wall time [s].
-    ``make setup`` runs it (``python -m lff_bringup.lockstep``), so no node and no test compiles later."""
+    ``make setup`` runs it (``python -m lff_bringup.offline.lockstep``), so no node and no test compiles later."""
     from time import perf_counter
 
-    from .config import resolve_graph
+    from ..config import resolve_graph
 
     t0 = perf_counter()
     random_parts = {

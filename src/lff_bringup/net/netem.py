@@ -31,7 +31,7 @@ moved) and the statistics are written as one JSON object (``--stats FILE``, and 
 
 CLI (run as root inside the relay namespace)::
 
-    ip netns exec R python -m lff_bringup.netem --tap-a lffA0 --tap-b lffB0 \
+    ip netns exec R python -m lff_bringup.net.netem --tap-a lffA0 --tap-b lffB0 \
         --netns-a A --netns-b B --delay 0.015 --jitter 0.003 --ready-file /tmp/ready --stats /tmp/st.json
 
 The ready file (and a ``READY`` line on stdout) appears once both taps exist and were moved.
@@ -348,7 +348,7 @@ def _move(ifname: str, netns: str) -> None:
 
 
 def _parse(argv: list[str] | None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(prog="python -m lff_bringup.netem", description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog="python -m lff_bringup.net.netem", description=__doc__.split("\n\n")[0])
     p.add_argument("--tap-a", required=True, help="name of the first tap (side A)")
     p.add_argument("--tap-b", required=True, help="name of the second tap (side B)")
     p.add_argument("--netns-a", help="move tap A into this namespace after creating it")

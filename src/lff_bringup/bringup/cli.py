@@ -8,7 +8,7 @@ Order of a run:
  1. Validate everything first (config file, ``--set``, ``--method``, ranges; ``resolve_graph``): any
     error -> a one-line message and exit 2, before any node exists.
  2. Start the nodes: ``--compose`` (default) builds them in this process on one EventsExecutor and a private
-    Context; ``--isolate`` starts one process per node (``python -m lff_bringup.graph run NODE --ros-args
+    Context; ``--isolate`` starts one process per node (``python -m lff_bringup.bringup.graph run NODE --ros-args
     -r __node:=NAME --params-file TMP.yaml ...``), each in its own process group.
  3. Wait, bounded, until every endpoint of the graph's key topics is seen (a small monitor node of
     bringup queries the graph); with ``--record`` the recorder is started first and waited for too.
@@ -39,7 +39,7 @@ from pathlib import Path
 from typing import Any
 
 from . import graph as G
-from .config import DEFAULT_CONFIG, ConfigError, apply_sets, load_config_file, resolve_graph, to_ros_yaml
+from ..config import DEFAULT_CONFIG, ConfigError, apply_sets, load_config_file, resolve_graph, to_ros_yaml
 
 __all__ = ["main", "parse_args", "prepare", "Plan", "StartupError", "live_metrics"]
 
@@ -215,7 +215,7 @@ def prepare(argv: Sequence[str] | None = None) -> Plan:
     if a.record is not None:
         recorder = _recorder_kind(a.recorder)
         if not recorder:
-            raise ConfigError("--record: no recorder available (lff_bringup.recorder_node is not installed)")
+            raise ConfigError("--record: no recorder available (lff_bringup.bag.recorder_node is not installed)")
         if a.record.exists() and (not a.record.is_dir() or any(a.record.iterdir())):
             raise ConfigError(f"--record {a.record}: exists and is not an empty directory")
     summary = (a.record / "summary.json") if a.record is not None else (a.summary or DEFAULT_SUMMARY)
@@ -299,7 +299,7 @@ class Monitor:
             self._record_states()
 
     def _record_states(self) -> None:
-        from lff_channel.qos import RECORDER_SUB_QOS
+        from lff_common.qos import RECORDER_SUB_QOS
 
         try:
             from lff_interfaces.msg import MasterState, OperatorTarget, SlaveState
@@ -449,7 +449,7 @@ def live_metrics(values: Mapping[str, Mapping[str, Any]], master: Mapping[str, A
     """
     import numpy as np
 
-    from .lockstep import SimResult, compute_run_metrics
+    from ..offline.lockstep import SimResult, compute_run_metrics
 
     t = np.asarray(master["t"], dtype=float)
     if t.size < 10:
@@ -835,7 +835,7 @@ class _MasterWatch:
     decoded only while bringup waits for the master's fallback after a node died)."""
 
     def __init__(self, mon: Monitor) -> None:
-        from lff_channel.qos import CONTROL_SUB_QOS
+        from lff_common.qos import CONTROL_SUB_QOS
         from lff_interfaces.msg import MasterState
 
         self._cls = MasterState
@@ -942,7 +942,7 @@ def run_isolate(state: RunState) -> int:
         if changed:
             params.write_text(to_ros_yaml(changed))
         stats = Path(tmp.name) / f"{label}.stats.json"
-        cmd = [sys.executable, "-m", "lff_bringup.graph", "run", ",".join(spec.key for spec in group),
+        cmd = [sys.executable, "-m", "lff_bringup.bringup.graph", "run", ",".join(spec.key for spec in group),
                "--stats-out", str(stats), "--status-out", str(Path(tmp.name) / f"{label}.status.json"),
                "--executor", plan.args.executor, "--ros-args"]
         if len(group) == 1:

@@ -5,7 +5,7 @@
   publisher. Subscriptions are ``raw=True`` (CDR bytes, no deserialisation) with RECORDER_SUB_QOS depth,
   adapted to the publishers' offers the way rosbag2 does (RELIABLE when every publisher is reliable,
   TRANSIENT_LOCAL when every publisher is).
-- Bag: :class:`lff_bringup.bagio.BagWriter` (schemas with the full ``.msg`` text, channels with
+- Bag: :class:`lff_bringup.bag.bagio.BagWriter` (schemas with the full ``.msg`` text, channels with
   ``offered_qos_profiles`` and ``topic_type_hash`` from the publishers' endpoint info); log time = publish
   time = receive time (``time.time_ns()``, or the node clock with ``use_sim_time``).
 - Callbacks only append to a queue; a writer thread writes, and closes a chunk / flushes the file every
@@ -14,7 +14,7 @@
 - Self-describing: at start, and for every node that appears later, the node's full parameter set
   (``ros2 param dump`` form) is written to ``/lff/recorder/parameters`` (std_msgs/String, YAML, one message
   per node; also published there, latched); ``/parameter_events`` carries every later change. The snapshot
-  runs in a thread with its own context (:class:`~lff_bringup.param_client.ParamSession`), so blocking
+  runs in a thread with its own context (:class:`~lff_bringup.params.client.ParamSession`), so blocking
   service calls never stall this node's executor.
 - :meth:`RecorderNode.close` (called by ``destroy_node``, SIGINT, SIGTERM) finalises the bag: summary,
   indexes, statistics, the rosbag2 record and ``metadata.yaml``.
@@ -40,8 +40,8 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from lff_bringup.bagio import BagError, BagWriter, MessageDefinitionSource, qos_dict
-from lff_channel.qos import RECORDER_SUB_QOS
+from lff_bringup.bag.bagio import BagError, BagWriter, MessageDefinitionSource, qos_dict
+from lff_common.qos import RECORDER_SUB_QOS
 
 __all__ = ["RecorderNode", "PARAMETERS_TOPIC", "ALWAYS_WITH_ALL_LFF", "import_message_type", "main"]
 
@@ -189,7 +189,7 @@ class RecorderNode(Node):
             "Bound of each parameter service wait/call of the snapshot [s]", floats=(0.1, 60.0)))
 
     def _write_own_parameters(self) -> None:
-        from lff_bringup.param_client import nest_parameters
+        from lff_bringup.params.client import nest_parameters
 
         flat = {name: (param.value if param.value is not None else []) if name == "topics" else param.value
                 for name, param in self._parameters.items()}
@@ -210,7 +210,7 @@ class RecorderNode(Node):
                 pass
 
     def _snapshot_loop(self, timeout: float) -> None:
-        from lff_bringup.param_client import NodeNotFoundError, ParamSession
+        from lff_bringup.params.client import NodeNotFoundError, ParamSession
 
         own = self.get_fully_qualified_name()
         done: set[str] = {own}
@@ -260,7 +260,7 @@ class RecorderNode(Node):
     def _dump(client: Any) -> dict[str, Any]:
         """``{"ros__parameters": {...}}`` of a node; declared-but-unset parameters (e.g. a STRING_ARRAY
         declared by type) are kept as null instead of failing the whole dump."""
-        from lff_bringup.param_client import ParameterNotFoundError, nest_parameters, value_to_python
+        from lff_bringup.params.client import ParameterNotFoundError, nest_parameters, value_to_python
 
         names = client.list_parameters()
         unset: list[str] = []

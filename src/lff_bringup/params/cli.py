@@ -2,7 +2,7 @@
 
 Mirrors ``ros2 param`` (which needs an apt-installed ROS 2) through the
 standard ``rcl_interfaces`` parameter services, see
-:mod:`lff_bringup.param_client`.  Arguments after ``--ros-args`` go to
+:mod:`lff_bringup.params.client`.  Arguments after ``--ros-args`` go to
 ``rclpy.init``.  Exit codes: 0 success, 1 usage/file/other error, 2 node not
 found, 3 unknown parameter, 4 the node rejected a set, 5 a service did not
 answer in time, 130 interrupted.
@@ -16,7 +16,7 @@ from typing import Any, Callable, Dict, List, NoReturn, Optional, Sequence, Tupl
 
 import yaml
 
-from lff_bringup.param_client import (
+from lff_bringup.params.client import (
     DEFAULT_TIMEOUT,
     NodeNotFoundError,
     ParamClientError,

@@ -5,7 +5,7 @@
 Two ways to run a node, the same class either way:
 - :class:`ComposedGraph`: several nodes in one process on one executor (``rclpy.experimental.EventsExecutor``
   by default) and a private :class:`rclpy.context.Context` (the fast layout on one machine, PLATFORM.md).
-- ``python -m lff_bringup.graph run NODE [--stats-out FILE] --ros-args ...``: one node alone in its own
+- ``python -m lff_bringup.bringup.graph run NODE [--stats-out FILE] --ros-args ...``: one node alone in its own
   process (bringup ``--isolate``). It is the node module's ``main()`` plus what the supervisor needs: the
   SIGINT/SIGTERM stop flag, the ``spin_once`` loop (``EventsExecutor.spin()`` ignores signals), the
   node's ``stats()`` (and trace, when asked) written as JSON/npz at exit, and an exit code that says
@@ -52,7 +52,7 @@ __all__ = [
     "load_class",
 ]
 
-# Exit codes of ``python -m lff_bringup.graph run`` (the supervisor reports them by name).
+# Exit codes of ``python -m lff_bringup.bringup.graph run`` (the supervisor reports them by name).
 EXIT_CALLBACK_ERROR = 70   # a node callback raised
 EXIT_STARTUP_ERROR = 71    # the node could not be constructed (bad parameters, import error)
 
@@ -95,7 +95,7 @@ NODES: dict[str, NodeSpec] = {
         NodeSpec("slave", "lff_slave.slave_node:SlaveNode", "lff_slave.slave_node", "slave"),
     )
 }
-RECORDER = NodeSpec("lff_recorder", "lff_bringup.recorder_node:RecorderNode", "lff_bringup.recorder_node", "all")
+RECORDER = NodeSpec("lff_recorder", "lff_bringup.bag.recorder_node:RecorderNode", "lff_bringup.bag.recorder_node", "all")
 SIDES = ("master", "slave", "channel")
 
 # --method NAME -> (gain.schedule, passivity.method) of master_controller.
@@ -250,7 +250,7 @@ def load_class(spec: NodeSpec) -> type:
 
 
 def _spec_table(node: str) -> dict[str, Any]:
-    from .config import NODE_SPECS
+    from ..config import NODE_SPECS
 
     return {s.name: s for s in NODE_SPECS.get(node, [])}
 
@@ -520,7 +520,7 @@ def _install_stop_flag() -> threading.Event:
 
 
 def run_node(argv: Sequence[str] | None = None) -> int:
-    """``python -m lff_bringup.graph run NODE[,NODE...] [--stats-out F] [--status-out F] [--trace-out F]
+    """``python -m lff_bringup.bringup.graph run NODE[,NODE...] [--stats-out F] [--status-out F] [--trace-out F]
     [--executor K] [--ros-args ...]``: one node (isolate) or a group of nodes (split) on one executor in
     this process; returns the exit code (0 clean stop, EXIT_CALLBACK_ERROR, EXIT_STARTUP_ERROR).
 
@@ -532,7 +532,7 @@ def run_node(argv: Sequence[str] | None = None) -> int:
     if "--ros-args" in argv:
         i = argv.index("--ros-args")
         argv, ros_args = argv[:i], argv[i:]
-    p = argparse.ArgumentParser(prog="python -m lff_bringup.graph run")
+    p = argparse.ArgumentParser(prog="python -m lff_bringup.bringup.graph run")
     p.add_argument("nodes", help="node name(s), comma separated: " + ", ".join([*NODES, RECORDER.name]))
     p.add_argument("--name", default=None, help="node name (one node only; default: the table's)")
     p.add_argument("--stats-out", type=Path, default=None)
@@ -627,7 +627,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         for spec in NODES.values():
             print(f"{spec.name:20s} side={spec.side:8s} class={spec.class_path}  (-m {spec.module})")
         return 0
-    print("usage: python -m lff_bringup.graph run NODE [...] --ros-args ... | list", file=sys.stderr)
+    print("usage: python -m lff_bringup.bringup.graph run NODE [...] --ros-args ... | list", file=sys.stderr)
     return 2
 
 

@@ -1,4 +1,4 @@
-"""ROS side of the parameter specs: declare every :class:`~lff_channel.paramspec.ParamSpec` of a node with
+"""ROS side of the parameter specs: declare every :class:`~lff_common.paramspec.ParamSpec` of a node with
 a full ``ParameterDescriptor``, read the values back, and keep a validated parameter *snapshot* that
 live changes replace atomically.
 

@@ -5,7 +5,7 @@
   lff-bag recover DIR                             after a crash / kill -9: rewrite an indexed MCAP + metadata
   lff-bag info DIR [--json] [--check]             like ``ros2 bag info``; --check lists what Jazzy would reject
 
-``record`` runs the ``lff_recorder`` node (:mod:`lff_bringup.recorder_node`) until Ctrl-C/SIGTERM, which
+``record`` runs the ``lff_recorder`` node (:mod:`lff_bringup.bag.recorder_node`) until Ctrl-C/SIGTERM, which
 finalise the bag. Arguments after ``--ros-args`` go to rclpy (remaps, ``-p`` parameters, ``--enclave``).
 Exit codes: 0 ok, 1 runtime failure, 2 usage / bad bag.
 """
@@ -17,7 +17,7 @@ import json
 import sys
 from typing import Sequence
 
-from lff_bringup.bagio import BagError, bag_info, check_bag, format_info, recover
+from lff_bringup.bag.bagio import BagError, bag_info, check_bag, format_info, recover
 
 __all__ = ["main", "build_parser"]
 
@@ -68,7 +68,7 @@ def _record(ns: argparse.Namespace, ros_args: list[str]) -> int:
         return 2
     from rclpy.parameter import Parameter
 
-    from lff_bringup.recorder_node import RecorderNode, run
+    from lff_bringup.bag.recorder_node import RecorderNode, run
 
     overrides = [
         Parameter("exclude", value=ns.exclude),

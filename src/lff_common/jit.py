@@ -20,7 +20,7 @@ own cache index only checks the file that defines a function, so a kernel that c
 module (the master tick calls alpha(F_e), the lockstep loop calls them all) would keep a stale copy of the
 callee after the callee's file changed; a new hash is a fresh cache instead. This sets
 ``numba.config.CACHE_DIR`` for the process. ``make setup`` warms the cache
-(:func:`lff_bringup.lockstep.warm_up`), and every node warms its kernels before its timer starts, so no
+(:func:`lff_bringup.offline.lockstep.warm_up`), and every node warms its kernels before its timer starts, so no
 node compiles inside its control loop.
 """
 
@@ -38,7 +38,7 @@ __all__ = ["CACHE_DIR", "cache_dir", "kernel"]
 
 F = TypeVar("F", bound=Callable[..., object])
 
-_PACKAGES = ("lff_channel", "lff_master", "lff_slave", "lff_bringup")
+_PACKAGES = ("lff_common", "lff_channel", "lff_master", "lff_slave", "lff_bringup")
 
 
 def cache_dir(src: Path | None = None) -> Path:

@@ -1,10 +1,10 @@
 """``lff-analyze BAG [BAG ...] --out DIR [--remap role:=/topic ...]``: metrics and figures from bags.
 
-For each bag: the topics are read into numpy (:class:`lff_bringup.bagio.BagReader`), put on one time base
+For each bag: the topics are read into numpy (:class:`lff_bringup.bag.bagio.BagReader`), put on one time base
 and turned into the series the offline experiment uses (``t, x_d, x_m, x_s, v_m, f_h, f_e, f_c, f_m,
 alpha, alpha_dot, gamma, phase_contact, ...``); the metrics are computed exactly as the offline lockstep and
-the live bringup summary compute them (:func:`lff_bringup.lockstep.compute_run_metrics` ->
-:func:`lff_bringup.metrics.summarize`), plus the measured channel delay and the passivity controllers'
+the live bringup summary compute them (:func:`lff_bringup.offline.lockstep.compute_run_metrics` ->
+:func:`lff_bringup.offline.metrics.summarize`), plus the measured channel delay and the passivity controllers'
 activity. Written to ``DIR``: ``metrics.json`` (one entry per bag), ``<label>.png`` (Figs. 4-14 layout)
 and ``fig15.png`` (normalised RMSE per phase, all bags side by side).
 
@@ -39,8 +39,8 @@ from typing import Any
 import numpy as np
 import yaml
 
-from lff_bringup.bagio import BagError, BagReader
-from lff_bringup.metrics import MetricParams
+from lff_bringup.bag.bagio import BagError, BagReader
+from lff_bringup.offline.metrics import MetricParams
 
 __all__ = ["ROLES", "Run", "load_run", "run_metrics", "analyze", "write_run_bag", "main"]
 
@@ -510,7 +510,7 @@ def _channel_stats(reader: BagReader, topics: Mapping[str, str]) -> dict[str, An
 def run_metrics(run: Run, params: MetricParams = MetricParams()) -> dict[str, Any]:
     """The per-run metrics: :func:`lockstep.compute_run_metrics` on the run's series (as lff-bringup and
     lff-experiment compute them) plus delay, controller activity and bookkeeping."""
-    from lff_bringup.lockstep import SimResult, compute_run_metrics
+    from lff_bringup.offline.lockstep import SimResult, compute_run_metrics
 
     s = run.series
     core = {k: s[k] for k in ("t", "f_h", "f_e", "x_m", "x_s", "gamma", "f_c", "v_m", "alpha", "alpha_dot", "f_m")
@@ -582,7 +582,7 @@ def analyze(bags: Sequence[str | Path], out: str | Path, *, remap: Mapping[str, 
             "parameter_changes": run.extra["parameter_changes"], "topics": run.extra["topics"],
         }
         if figures:
-            from lff_bringup.plots import plot_run
+            from lff_bringup.offline.plots import plot_run
 
             png = plot_run(run.series, f"{run.label} ({run.method})", out_dir / f"{name}.png",
                            wall_position=run.wall_position)
@@ -591,7 +591,7 @@ def analyze(bags: Sequence[str | Path], out: str | Path, *, remap: Mapping[str, 
         results.append({"label": run.label, **metrics})
     doc: dict[str, Any] = {"runs": runs_doc, "metric_params": vars(params) if hasattr(params, "__dict__") else {}}
     if figures and results:
-        from lff_bringup.plots import plot_fig15
+        from lff_bringup.offline.plots import plot_fig15
 
         doc["fig15"] = plot_fig15(results, out_dir / "fig15.png").name
     (out_dir / "metrics.json").write_text(json.dumps(_jsonable(doc), indent=2) + "\n")
@@ -613,7 +613,7 @@ def write_run_bag(
     """
     from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-    from lff_bringup.bagio import BagWriter, MessageDefinitionSource, qos_dict
+    from lff_bringup.bag.bagio import BagWriter, MessageDefinitionSource, qos_dict
 
     src = MessageDefinitionSource()
     store = get_typestore(Stores.ROS2_JAZZY)

@@ -1,6 +1,6 @@
 """README parameter tables generated from the nodes' ParamSpecs, so the docs cannot drift.
 
-``python -m lff_bringup.param_docs --write`` rewrites every block between
+``python -m lff_bringup.params.docs --write`` rewrites every block between
 ``<!-- params:NODE -->`` and ``<!-- /params:NODE -->`` in README.md; ``--check`` exits 1 when the README
 is out of date (the test suite runs the check).
 """
@@ -12,13 +12,13 @@ import re
 import sys
 from pathlib import Path
 
-from lff_channel.paramspec import markdown_table
+from lff_common.paramspec import markdown_table
 
-from .config import NODE_SPECS
+from ..config import NODE_SPECS
 
 __all__ = ["README", "render", "main"]
 
-README = Path(__file__).resolve().parents[2] / "README.md"
+README = Path(__file__).resolve().parents[3] / "README.md"
 
 
 def render(text: str) -> str:
@@ -44,7 +44,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"README has no parameter block for: {', '.join(missing)}", file=sys.stderr)
             return 1
         if new != text:
-            print("README parameter tables are out of date: run python -m lff_bringup.param_docs --write", file=sys.stderr)
+            print("README parameter tables are out of date: run python -m lff_bringup.params.docs --write", file=sys.stderr)
             return 1
         return 0
     args.readme.write_text(new)
