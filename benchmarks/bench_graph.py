@@ -315,7 +315,7 @@ def main() -> int:
     if bad:
         ap.error(f"unknown layout(s) {bad}")
     if "compose+record" in layouts:
-        from lff_bringup.bringup.cli import _recorder_kind
+        from lff_bringup.bringup.plan import _recorder_kind
 
         if not _recorder_kind():
             print("compose+record skipped: no recorder (lff_bringup.bag.recorder_node) installed")

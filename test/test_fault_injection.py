@@ -309,7 +309,7 @@ def test_bogus_seq_is_rejected_and_does_not_block_the_stream() -> None:
 def test_bringup_stops_the_master_controller_first() -> None:
     """ROS-free: bringup's isolate stop stages put the process hosting master_controller first (alone or
     in a group), the device sim and the remote side next, the recorder last."""
-    from lff_bringup.bringup.cli import STOP_STAGES
+    from lff_bringup.bringup.plan import STOP_STAGES
     from lff_bringup.bringup.supervisor import Supervisor
 
     sup = Supervisor(Path("/tmp"))

@@ -1,0 +1,160 @@
+"""``--compose`` (the default): every node in this process on one executor and a private Context."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping
+from typing import Any
+
+from . import graph as G
+from .hwcheck import hardware_check
+from .monitor import Monitor, live_metrics, traces_from_topics
+from .plan import (
+    EXIT_NODE_FAILED,
+    EXIT_OK,
+    EXIT_STARTUP,
+    Plan,
+    RunIncomplete,
+    StartupError,
+    log,
+)
+from .runs import (
+    RunState,
+    _recorder_params,
+    _run_loop,
+    _start_recorder_process,
+    _stop_recorder_process,
+    _wait_matched,
+)
+from .summary import _rate
+
+__all__ = ["run_compose"]
+
+
+def run_compose(state: RunState) -> int:
+    from rclpy.parameter import Parameter
+
+    plan = state.plan
+    cg = G.ComposedGraph(domain_id=plan.domain_id, ros_args=plan.ros_args, executor=plan.args.executor)
+    mon: Monitor | None = None
+    nodes = cg.nodes
+    want_traces = plan.sim and not plan.args.no_metrics
+    # a split deployment (--only) has not every trace here: use the state topics instead
+    from_topics = want_traces and not {"master_controller", "slave"} <= {n.name for n in plan.nodes}
+    cpu0 = G.cpu_seconds()
+    try:
+        mon = Monitor(cg.context, record_states=from_topics)
+        cg.executor.add_node(mon.node)
+        if plan.recorder == "class":
+            cg.add(G.RECORDER, {}, extra_params=_recorder_params(plan, Parameter))
+        elif plan.recorder == "process":
+            state.extra["recorder_proc"] = _start_recorder_process(plan)
+        # Order: downstream first, the device sim (which drives the trajectory) last.
+        for spec in sorted(plan.nodes, key=lambda s: ["slave", "channel", "master_controller", "master_device_sim"].index(s.name)):
+            node = cg.add(spec, plan.values[spec.key])
+            if want_traces and hasattr(node, "enable_trace"):
+                node.enable_trace(int((plan.duration_s or 60.0) * 1000 * 1.2) + 5000)
+
+        G.freeze_gc()
+
+        def spin(timeout: float) -> None:
+            cg.spin_once(timeout) if plan.args.executor == "single" else _spin_for(cg, timeout)
+
+        def check_failure() -> None:
+            proc = state.extra.get("recorder_proc")
+            if proc is not None and proc.poll() is not None:
+                raise G.NodeFailure(G.RECORDER.name, f"recorder process exited with code {proc.returncode}")
+
+        _wait_matched(state, mon, spin, check_failure)
+        if plan.args.mode == "hardware" and not state.stop.is_set():
+            hardware_check(state, mon, spin)
+        device = nodes.get("master_device_sim")
+        if device is not None and not state.stop.is_set():
+            device.start()
+        cpu_run0 = G.cpu_seconds()
+        if not state.stop.is_set():
+            # an explicit --duration is exact (the graph keeps running after the trajectory's end)
+            _run_loop(state, spin, check_failure,
+                      (lambda: plan.args.duration is None and bool(device.finished)) if device is not None
+                      else (lambda: mon.trajectory_finished(plan)))
+        run_s = max(1e-9, time.monotonic() - (state.t_run or time.monotonic()))
+        state.cpu["bringup (all nodes)"] = (G.cpu_seconds() - cpu_run0) / run_s
+        code = EXIT_OK
+    except G.NodeFailure as exc:
+        state.failure = f"node {exc.node}: {exc.reason}"
+        state.status = "failed"
+        log(f"FAILED: {state.failure}; stopping the graph")
+        code = EXIT_NODE_FAILED
+    except StartupError as exc:
+        state.startup_error = state.failure = str(exc)
+        state.status = "start-up check failed"
+        log(f"start-up check failed: {exc}")
+        code = EXIT_STARTUP
+    except RunIncomplete as exc:
+        state.failure = str(exc)
+        state.status = "incomplete"
+        log(f"FAILED: {exc}")
+        code = EXIT_NODE_FAILED
+    finally:
+        state.t_end = state.t_end or time.monotonic()
+        elapsed = state.t_end - (state.t_run or state.t_start)
+        for name, node in nodes.items():
+            st = G.node_stats(node)
+            if st:
+                st.setdefault("rate_hz", _rate(st, elapsed))
+                state.node_stats[name] = st
+        if want_traces and not state.failure:
+            try:
+                if from_topics and mon is not None:
+                    master, slave, dev = traces_from_topics(mon)
+                    state.metrics = (live_metrics(plan.values, master, slave, dev, plan.method[1], mon.trajectory_window(plan))
+                                     if master["t"].size and slave["t"].size else None)
+                else:
+                    state.metrics = _compose_metrics(plan, nodes)
+            except Exception as exc:  # noqa: BLE001
+                state.metrics = {"error": f"{type(exc).__name__}: {exc}"}
+        state.extra["cpu_total_s"] = G.cpu_seconds() - cpu0
+        _stop_recorder_process(state)
+        if mon is not None:
+            try:
+                cg.executor.remove_node(mon.node)
+                mon.destroy()
+            except Exception:  # noqa: BLE001  (teardown)
+                pass
+        cg.close()
+    return code
+
+
+def _spin_for(cg: G.ComposedGraph, timeout: float) -> None:
+    """EventsExecutor: let the C++ loop run ``timeout`` s (no Python per event); exceptions as spin_once."""
+    from rclpy.task import Future
+
+    try:
+        cg.executor.spin_until_future_complete(Future(), timeout_sec=timeout)
+    except Exception as exc:
+        from rclpy.executors import ExternalShutdownException
+
+        if isinstance(exc, ExternalShutdownException):
+            raise
+        name = G.node_of_exception(exc, cg.nodes) or "unknown node"
+        raise G.NodeFailure(name, f"callback raised {type(exc).__name__}: {exc}", exc) from exc
+
+
+def _compose_metrics(plan: Plan, nodes: Mapping[str, Any]) -> dict[str, Any] | None:
+    import numpy as np
+
+    m, s, d = nodes.get("master_controller"), nodes.get("slave"), nodes.get("master_device_sim")
+    if m is None or s is None or not hasattr(m, "trace") or not hasattr(s, "trace"):
+        return None
+    dtr = d.trace() if d is not None and hasattr(d, "trace") else None
+    window = None
+    if dtr is not None and "t_traj" in dtr and len(dtr["t"]):
+        # the trajectory's span on the node clock: from t_traj = 0 to its end (or the stop)
+        # (the trajectory runs in device ticks: when ticks are late its wall-clock span is longer)
+        tt = dtr["t_traj"]
+        inside = np.isfinite(tt) & (tt < float(plan.trajectory_s or np.inf))
+        if inside.any():
+            t_in = dtr["t"][inside]
+            dt = 1.0 / float(plan.values["master_device_sim"]["rate_hz"])
+            window = (float(t_in[0] - tt[inside][0]), float(t_in[-1] + dt))
+    return live_metrics(plan.values, m.trace(), s.trace(), dtr, plan.method[1], window)
