@@ -25,7 +25,7 @@ import numpy as np
 from .tick_clock import TickClock
 
 __all__ = [
-    "LATE_THRESHOLD_S", "TickStats", "Trace", "EstopInterface", "Throttle", "raw_publish", "run_node",
+    "LATE_THRESHOLD_S", "TickStats", "Trace", "EstopInterface", "Throttle", "raw_publish", "set_publish_tap", "stop_while_ticking", "run_node",
     "ControlNode", "sample_callback", "energy_callback",
 ]
 
@@ -34,14 +34,29 @@ LATE_THRESHOLD_S = 1.5e-3
 _WINDOW = 1 << 17  # periods kept for the percentiles (~131 s at 1 kHz); counts cover the whole run
 
 
+_PUBLISH_TAP: Any = None
+
+
+def set_publish_tap(tap: Any) -> None:
+    """Install (or with None remove) a tap for the publishers :func:`raw_publish` makes from now on:
+    ``tap.wrap(publisher, publish)`` returns the function to call instead of ``publish`` (bringup's bag tap,
+    :class:`lff_bringup.bag.tap.TapRing`, copies every published message into shared memory for the
+    recorder process). The nodes know nothing of it; the composed bringup sets it before it builds them."""
+    global _PUBLISH_TAP
+    _PUBLISH_TAP = tap
+
+
 def raw_publish(publisher: Any) -> Callable[[bytes], None]:
     """A function publishing serialized bytes on ``publisher``: the bound ``publish_raw`` of its rcl
     handle, without ``Publisher.publish``'s per-call type checks and handle context manager (~0.7 us of
     ~2.6 us per message; the composed graph publishes 20 messages per 1 ms tick). The nodes never destroy
     a publisher while a callback runs (the executor is shut down first); a call after the context was
-    shut down raises RCLError like ``publish`` does."""
+    shut down raises RCLError like ``publish`` does. With a tap installed (:func:`set_publish_tap`) the
+    function also hands the bytes to the tap, after publishing them."""
     fn = getattr(publisher.handle, "publish_raw", None)
-    return fn if fn is not None else publisher.publish
+    fn = fn if fn is not None else publisher.publish
+    tap = _PUBLISH_TAP
+    return fn if tap is None else tap.wrap(publisher, fn)
 
 
 class Throttle:
@@ -406,6 +421,26 @@ class EstopInterface:
             self.trigger(f"topic {self._node.resolve_topic_name(self.topic)}")
 
 
+def stop_while_ticking(nodes: Sequence[Any], spin_once: Callable[[float], None], reason: str) -> dict[str, Any]:
+    """The first step of every stop (a safety event like a fault): each node that commands a device
+    (``request_stop``: the master controller) fades its command to an exact zero while ``spin_once`` keeps
+    the executor ticking; returns once each has published that zero, at most its ``stop_fade_bound_s``
+    + 0.25 s. Only then may the caller tear anything down. Returns each node's :meth:`stop_report`."""
+    faders = [n for n in nodes if hasattr(n, "request_stop")]
+    if not faders:
+        return {}
+    for n in faders:
+        n.request_stop(reason)
+    deadline = time.monotonic() + max(n.stop_fade_bound_s for n in faders) + 0.25
+    while not all(n.command_zeroed for n in faders) and time.monotonic() < deadline:
+        try:
+            spin_once(0.002)
+        except Exception:  # noqa: BLE001  (a failing callback must not keep the command from fading)
+            if not all(n.context.ok() for n in faders):
+                break
+    return {n.get_name(): n.stop_report() for n in faders}
+
+
 def run_node(factory: Callable[[], Any], args: list[str] | None = None) -> None:
     """``main()`` of a node module: rclpy.init, the node, an EventsExecutor spun with ``spin_once`` (its
     ``spin()`` ignores SIGINT, PLATFORM.md), Ctrl-C / SIGTERM / external shutdown handled as in Jazzy's
@@ -438,6 +473,8 @@ def run_node(factory: Callable[[], Any], args: list[str] | None = None) -> None:
         executor.add_node(node)
         while rclpy.ok() and not stop.is_set():
             executor.spin_once(timeout_sec=0.1)
+        if rclpy.ok():
+            stop_while_ticking([node], lambda t: executor.spin_once(timeout_sec=t), "signal")
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception:

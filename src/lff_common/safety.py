@@ -57,12 +57,13 @@ __all__ = [
     "ACTIVE",
     "FAULT",
     "ESTOP",
+    "STOPPING",
 ]
 
 FloatArray = NDArray[np.float64]
 
-WAITING, READY, ACTIVE, FAULT, ESTOP = "waiting", "ready", "active", "fault", "estop"
-STATES: tuple[str, ...] = (WAITING, READY, ACTIVE, FAULT, ESTOP)
+WAITING, READY, ACTIVE, FAULT, ESTOP, STOPPING = "waiting", "ready", "active", "fault", "estop", "stopping"
+STATES: tuple[str, ...] = (WAITING, READY, ACTIVE, FAULT, ESTOP, STOPPING)
 
 # Upper bound of any fade-out the issue allows (a faded command must reach zero within 50 ms).
 MAX_FADE_TIME_S = 0.05
@@ -320,6 +321,8 @@ class SafetySupervisor:
     reason: str = ""
     estopped: bool = False
     estop_reason: str = ""
+    stopping: bool = False
+    stop_reason: str = ""
     transitions: int = 0
     _watchdogs: dict[str, Watchdog] = field(init=False)
     _fade: Ramp = field(init=False)
@@ -346,6 +349,16 @@ class SafetySupervisor:
         if first:
             self.estopped = True
             self.estop_reason = reason
+        return first
+
+    def stop(self, reason: str) -> bool:
+        """The node is being stopped (SIGINT, SIGTERM, the end of a run): a safety event like a fault, the
+        command fades to 0 over ``fade_time_s`` while the loop still ticks, and stays 0 (``stopping``, not
+        released by ``reset``). Returns True the first time."""
+        first = not self.stopping
+        if first:
+            self.stopping = True
+            self.stop_reason = reason
         return first
 
     def reset(self) -> tuple[bool, str]:
@@ -385,6 +398,9 @@ class SafetySupervisor:
         if self.estopped:
             state, reason = ESTOP, f"estop: {self.estop_reason}"
             fade_target, fade_down = 0.0, p.estop_fade_time_s
+        elif self.stopping:
+            state, reason = STOPPING, f"stopping: {self.stop_reason}"
+            fade_target = 0.0
         elif never_local:
             state, reason = WAITING, self._waiting_reason(never_local)
             fade_target = 0.0

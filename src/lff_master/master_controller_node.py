@@ -142,6 +142,8 @@ class MasterControllerNode(ControlNode, Node):
         self._last_cmd: np.ndarray = zero   # the last force command published, and when (steady clock)
         self._last_cmd_s: float | None = None
         self._shutdown_fade: dict[str, Any] | None = None
+        self._stop_s: float | None = None      # steady time of the stop request, and of the first zero after it
+        self._zero_s: float | None = None
 
         # publishers: everything at 1 kHz is serialised here (raw CDR bytes, msg_convert), MasterState too
         self._pub_cmd = self.create_publisher(WrenchStamped, TOPICS["command"], CONTROL_PUB_QOS)
@@ -267,6 +269,8 @@ class MasterControllerNode(ControlNode, Node):
                 raise
             return  # shutting down (SIGINT handler invalidated the context mid-tick)
         self._last_cmd, self._last_cmd_s = step.force_command, now
+        if self._stop_s is not None and self._zero_s is None and not step.force_command.any():
+            self._zero_s = now
         if self._trace is not None:
             self._trace.record(
                 self._t_tick, step.f_h[0], self._f_e[0], self._f_c[0], step.alpha[0], step.alpha_dot[0],
@@ -296,6 +300,32 @@ class MasterControllerNode(ControlNode, Node):
             step.pc_active, self.rejected_samples, out.reason))
 
     # ------------------------------------------------------------------ clean shutdown
+    def request_stop(self, reason: str) -> None:
+        """A stop is a safety event: from the next tick the command fades to an exact zero over
+        ``safety.fade_time_s`` while the loop keeps running (state ``stopping``), so the device is never
+        left holding a command while the rest of the process shuts down. Safe to call from a signal
+        handler (it only sets flags); idempotent (the first request's time counts)."""
+        if self.supervisor.stop(reason):
+            self._stop_s = time.monotonic()
+
+    @property
+    def command_zeroed(self) -> bool:
+        """After :meth:`request_stop`: a tick has published an exact zero command."""
+        return self._zero_s is not None
+
+    @property
+    def stop_fade_bound_s(self) -> float:
+        """How long the fade after a stop request may take: ``fade_time_s`` plus one period."""
+        return float(self.params.safety.fade_time_s) + self.dt
+
+    def stop_report(self) -> dict[str, Any]:
+        """The stop fade as measured: request to the first exact zero [ms] (None: no zero yet)."""
+        if self._stop_s is None:
+            return {}
+        zero_ms = None if self._zero_s is None else (self._zero_s - self._stop_s) * 1e3
+        return {"reason": self.supervisor.stop_reason, "request_to_zero_ms": zero_ms,
+                "bound_ms": self.stop_fade_bound_s * 1e3}
+
     def fade_out_command(self) -> dict[str, Any]:
         """Ramp the force command from the last one published to zero, then publish an exact zero: the
         device is never left with a nonzero last command when this node stops (SIGINT/SIGTERM in its
@@ -389,6 +419,8 @@ class MasterControllerNode(ControlNode, Node):
             gain_schedule=self.params.master.schedule.kind,
             passivity_method=self.params.master.passivity.method,
         )
+        if self._stop_s is not None:
+            d["stop_fade"] = self.stop_report()
         step = self._last_step
         if step is not None:
             d.update(alpha=float(step.alpha[0]), x_m=float(step.x_m[0]), force_command=float(step.force_command[0]))

@@ -16,6 +16,12 @@
   per node; also published there, latched); ``/parameter_events`` carries every later change. The snapshot
   runs in a thread with its own context (:class:`~lff_bringup.params.client.ParamSession`), so blocking
   service calls never stall this node's executor.
+- Bag tap (``tap``: the path of a :mod:`lff_bringup.bag.tap` file): the topics a composed control process
+  hands over through shared memory are read from there by the writer thread and not subscribed over DDS
+  (no DDS reader on the 1 kHz topics); their offered QoS and type hash still come from the graph's
+  publisher info, so the bag is the one a DDS recording gives. Messages of a tapped topic that arrive
+  before its publisher is seen wait (in memory) for it. The tap's counts (published, dropped by a full
+  ring) go into the bag's ``custom_data`` (``lff.tap``) and the log.
 - :meth:`RecorderNode.close` (called by ``destroy_node``, SIGINT, SIGTERM) finalises the bag: summary,
   indexes, statistics, the rosbag2 record and ``metadata.yaml``.
 """
@@ -25,6 +31,7 @@ from __future__ import annotations
 import collections
 import datetime as _dt
 import importlib
+import json
 import os
 import re
 import signal
@@ -49,6 +56,7 @@ PARAMETERS_TOPIC = "/lff/recorder/parameters"
 ALWAYS_WITH_ALL_LFF = ("/parameter_events", "/rosout")
 _STRING_TYPE = "std_msgs/msg/String"
 _BATCH = 256  # messages written per GIL hold of the writer thread
+_TAP_BATCH = 4096  # tap records read per pass (the reader holds no GIL another loop needs: its own process)
 _PARAM_PUB_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
@@ -109,7 +117,7 @@ class RecorderNode(Node):
         self._declare()
         p = {n: self.get_parameter_or(n, Parameter(n, Parameter.Type.STRING_ARRAY, [])).value for n in (
             "bag", "topics", "all_lff", "exclude", "compression", "flush_period_s", "chunk_size_bytes",
-            "discovery_period_s", "record_parameters", "parameter_timeout_s")}
+            "discovery_period_s", "record_parameters", "parameter_timeout_s", "tap")}
         self._explicit = {self.resolve_topic_name(t) for t in (p["topics"] or []) if t}
         self._all_lff = bool(p["all_lff"])
         self._exclude = re.compile(p["exclude"]) if p["exclude"] else None
@@ -136,6 +144,18 @@ class RecorderNode(Node):
         self.max_queue = 0
         self._received = [0]  # messages taken by the subscriptions (executor thread only)
         self.writer_cpu_s = 0.0
+
+        # the bag tap: tapped topics are read from shared memory, never subscribed over DDS
+        self._tap: Any = None
+        self._tap_cid: dict[int, int] = {}                           # tap topic index -> bag channel id
+        self._tap_pending: dict[int, list[tuple[int, bytes]]] = {}    # records waiting for their publisher info
+        self._tap_names: dict[str, int] = {}                          # tapped topic -> tap index
+        self.tap_read = 0
+        if p["tap"]:
+            from lff_bringup.bag.tap import TapReader
+
+            self._tap = TapReader(p["tap"])  # TapError (exit 2) when it is not there
+            self._refresh_tap()
 
         # the parameter snapshots: a channel written directly (not subscribed) and a latched publisher
         self._param_cid: int | None = None
@@ -187,6 +207,9 @@ class RecorderNode(Node):
             f"Write every node's parameters to {PARAMETERS_TOPIC} at start and when a node appears"))
         self.declare_parameter("parameter_timeout_s", 5.0, _descriptor(
             "Bound of each parameter service wait/call of the snapshot [s]", floats=(0.1, 60.0)))
+        self.declare_parameter("tap", "", _descriptor(
+            "Path of a bag tap file (lff_bringup.bag.tap) whose topics are read from shared memory instead of "
+            "DDS (lff-bringup --compose sets it; empty: none)"))
 
     def _write_own_parameters(self) -> None:
         from lff_bringup.params.client import nest_parameters
@@ -278,6 +301,8 @@ class RecorderNode(Node):
     def _wanted(self, topic: str) -> bool:
         if topic == PARAMETERS_TOPIC and self._param_cid is not None:
             return False  # written directly
+        if topic in self._tap_names:
+            return False  # read from the tap
         if self._exclude is not None and self._exclude.search(topic):
             return False
         if topic in self._explicit:
@@ -286,10 +311,43 @@ class RecorderNode(Node):
             return topic == "/lff" or topic.startswith("/lff/") or topic in ALWAYS_WITH_ALL_LFF
         return False
 
+    def _refresh_tap(self) -> None:
+        if self._tap is None:
+            return
+        with self._lock:
+            for idx, (name, _type) in self._tap.refresh_topics().items():
+                self._tap_names[name] = idx
+
+    def _register_tapped(self, topic: str, type_name: str, infos: list[Any]) -> None:
+        """Bag channel of a tapped topic, with the QoS and hash the graph reports for its publishers (as
+        :meth:`_subscribe` does for a DDS topic); then the records that waited for it."""
+        idx = self._tap_names[topic]
+        type_hash = next((h for i in infos if (h := str(getattr(i, "topic_type_hash", "") or "")).startswith("RIHS01_")), "")
+        with self._lock:
+            try:
+                cid = self._writer.add_topic(topic, type_name, offered_qos_profiles=[_offered(i) for i in infos],
+                                             type_hash=type_hash)
+            except BagError as exc:
+                self._skipped[topic] = str(exc)
+                self.get_logger().error(f"{topic}: {exc}")
+                return
+            self._tap_cid[idx] = cid
+            for t, data in self._tap_pending.pop(idx, []):
+                self._writer.write(cid, t, data)
+        self.get_logger().info(f"recording {topic} [{type_name}] from the bag tap (shared memory, no DDS reader)")
+
     def _discover(self) -> None:
         if self._closed:
             return
+        self._refresh_tap()
         for topic, types in self.get_topic_names_and_types():
+            idx = self._tap_names.get(topic)
+            if idx is not None:
+                if idx not in self._tap_cid and topic not in self._skipped:
+                    infos = [i for i in self.get_publishers_info_by_topic(topic)]
+                    if infos and len(set(types)) == 1:
+                        self._register_tapped(topic, types[0], infos)
+                continue
             if topic in self._subs:
                 self._check_new_publishers(topic)
                 continue
@@ -372,15 +430,37 @@ class RecorderNode(Node):
         finally:
             self.writer_cpu_s = time.thread_time()
 
+    def _drain_tap(self, max_records: int = _TAP_BATCH) -> int:
+        """Write up to ``max_records`` tap records (those of a topic without its publisher info yet wait)."""
+        tap = self._tap
+        if tap is None or tap.pending == 0:
+            return 0
+        n = 0
+        with self._lock:
+            w, cids = self._writer, self._tap_cid
+            for idx, t, data in tap.read(max_records):
+                cid = cids.get(idx)
+                if cid is None:
+                    self._tap_pending.setdefault(idx, []).append((t, data))
+                else:
+                    w.write(cid, t, data)
+                n += 1
+            w.tick()
+        self.tap_read += n
+        return n
+
     def _write_loop_inner(self) -> None:
         q = self._queue
         w = self._writer
         while True:
             stopping = self._stop.is_set()
+            tapped = self._drain_tap()
             n = len(q)
             if n > self.max_queue:
                 self.max_queue = n
             if n == 0:
+                if tapped:
+                    continue
                 if stopping:
                     return
                 with self._lock:
@@ -446,6 +526,27 @@ class RecorderNode(Node):
         if self._snapshot_thread is not None:
             self._snapshot_thread.join(timeout=10.0)
         self._writer_thread.join(timeout=60.0)
+        tap_note = ""
+        if self._tap is not None:
+            while self._drain_tap():  # what the producer wrote up to now (bringup closes the tap first)
+                pass
+            self._refresh_tap()
+            with self._lock:
+                for idx in list(self._tap_pending):  # a publisher never seen in the graph: QoS unknown
+                    name = next(n for n, i in self._tap_names.items() if i == idx)
+                    cid = self._writer.add_topic(name, self._tap.topics[idx][1])
+                    self._tap_cid[idx] = cid
+                    for t, data in self._tap_pending.pop(idx):
+                        self._writer.write(cid, t, data)
+            st = self._tap.stats()
+            st["read"] = self.tap_read
+            st["producer_closed"] = self._tap.closed
+            self._writer.custom_data["lff.tap"] = json.dumps(st, sort_keys=True)
+            tap_note = (f"; tap: {st['read']} of {st['published']} published messages read, {st['dropped']} dropped"
+                        + ("" if st["producer_closed"] else ", producer still open"))
+            if st["dropped"]:
+                self.get_logger().error(f"bag tap: the ring was full, {st['dropped']} messages dropped")
+            self._tap.close()
         with self._lock:
             while self._queue:  # the writer thread did not drain (timeout): finish here
                 cid, t, data = self._queue.popleft()
@@ -454,7 +555,7 @@ class RecorderNode(Node):
         self.get_logger().info(
             f"bag {self.bag_dir} finalised: {meta['message_count']} messages on "
             f"{len(meta['topics_with_message_count'])} topics, {meta['duration']['nanoseconds'] / 1e9:.2f} s "
-            f"(max queue {self.max_queue}, writer thread CPU {self.writer_cpu_s:.2f} s)")
+            f"(max queue {self.max_queue}, writer thread CPU {self.writer_cpu_s:.2f} s){tap_note}")
         return meta
 
     def destroy_node(self) -> None:
@@ -486,9 +587,11 @@ def run(node_factory: Callable[[], RecorderNode], args: list[str] | None = None)
     executor = None
     rc = 0
     try:
+        from lff_bringup.bag.tap import TapError
+
         try:
             node = node_factory()
-        except (BagError, ValueError) as exc:
+        except (BagError, TapError, ValueError) as exc:
             print(f"lff-recorder: {exc}", flush=True)
             return 2
         executor = EventsExecutor()

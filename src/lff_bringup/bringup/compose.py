@@ -1,10 +1,20 @@
-"""``--compose`` (the default): every node in this process on one executor and a private Context."""
+"""``--compose`` (the default): every node in this process on one executor and a private Context.
+
+Recording (``--record``, ``--recorder tap`` by default): the bag tap (:mod:`lff_bringup.bag.tap`) is
+installed before the nodes are built, so every message they publish with ``raw_publish`` is also copied
+into shared memory; the recorder process (started after the nodes, its tap file as a parameter) writes
+those and records the other topics over DDS. Stop order (a stop is a safety event): the master's command
+fades to an exact zero while the graph still ticks (:func:`~lff_common.node_support.stop_while_ticking`;
+a SIGINT/SIGTERM requests it from the signal handler itself), then the statistics and metrics, then the
+nodes are destroyed, then the tap is closed and the recorder finalises the bag."""
 
 from __future__ import annotations
 
 import time
 from collections.abc import Mapping
 from typing import Any
+
+from lff_common.node_support import set_publish_tap, stop_while_ticking
 
 from . import graph as G
 from .hwcheck import hardware_check
@@ -42,6 +52,16 @@ def run_compose(state: RunState) -> int:
     # a split deployment (--only) has not every trace here: use the state topics instead
     from_topics = want_traces and not {"master_controller", "slave"} <= {n.name for n in plan.nodes}
     cpu0 = G.cpu_seconds()
+    tap: Any = None
+
+    def spin_safe(timeout: float) -> None:  # the stop fade's spin: a raising callback is not re-raised here
+        if plan.args.executor == "single":
+            cg.executor.spin_once(timeout_sec=timeout)
+        else:
+            from rclpy.task import Future
+
+            cg.executor.spin_until_future_complete(Future(), timeout_sec=timeout)
+
     try:
         mon = Monitor(cg.context, record_states=from_topics)
         cg.executor.add_node(mon.node)
@@ -49,11 +69,21 @@ def run_compose(state: RunState) -> int:
             cg.add(G.RECORDER, {}, extra_params=_recorder_params(plan, Parameter))
         elif plan.recorder == "process":
             state.extra["recorder_proc"] = _start_recorder_process(plan)
+        elif plan.recorder == "tap":
+            from lff_bringup.bag.tap import TapRing
+
+            tap = TapRing()
+            set_publish_tap(tap)
         # Order: downstream first, the device sim (which drives the trajectory) last.
         for spec in sorted(plan.nodes, key=lambda s: ["slave", "channel", "master_controller", "master_device_sim"].index(s.name)):
             node = cg.add(spec, plan.values[spec.key])
             if want_traces and hasattr(node, "enable_trace"):
                 node.enable_trace(int((plan.duration_s or 60.0) * 1000 * 1.2) + 5000)
+            if hasattr(node, "request_stop"):
+                state.stop.on_signal.append(node.request_stop)
+        if tap is not None:
+            state.extra["recorder_proc"] = _start_recorder_process(plan, tap=str(tap.path))
+            log(f"recording through the bag tap {tap.path} ({len(tap.topics)} topics from shared memory, the rest over DDS)")
 
         G.freeze_gc()
 
@@ -62,8 +92,15 @@ def run_compose(state: RunState) -> int:
 
         def check_failure() -> None:
             proc = state.extra.get("recorder_proc")
-            if proc is not None and proc.poll() is not None:
+            if proc is None or proc.poll() is None or "recorder_failure" in state.extra:
+                return
+            if state.t_run is None:  # before the run: a recorder that cannot start is a start-up failure
                 raise G.NodeFailure(G.RECORDER.name, f"recorder process exited with code {proc.returncode}")
+            # during the run the loop goes on: the bag holds what was written (lff-bag check / recover)
+            state.extra["recorder_failure"] = (f"recorder process exited with code {proc.returncode} "
+                                               f"{time.monotonic() - state.t_run:.2f} s into the run")
+            log(f"WARNING: {state.extra['recorder_failure']}; the run goes on, the bag holds what was written "
+                f"up to then (check it with: lff-bag check {plan.args.record})")
 
         _wait_matched(state, mon, spin, check_failure)
         if plan.args.mode == "hardware" and not state.stop.is_set():
@@ -97,6 +134,13 @@ def run_compose(state: RunState) -> int:
         code = EXIT_NODE_FAILED
     finally:
         state.t_end = state.t_end or time.monotonic()
+        if cg.ok():  # first: the command fades to an exact zero while the graph still ticks
+            why = (state.stop.signal_name or "signal") if state.stop.is_set() else (
+                "node failure" if state.failure else "end of the run")
+            state.extra["stop_fade"] = stop_while_ticking(list(nodes.values()), spin_safe, why)
+            for name, rep in state.extra["stop_fade"].items():
+                log(f"{name}: force command faded to 0 {rep.get('request_to_zero_ms') or float('nan'):.1f} ms after the "
+                    f"stop request ({why}; bound {rep.get('bound_ms', float('nan')):.0f} ms), the loop still ticking")
         elapsed = state.t_end - (state.t_run or state.t_start)
         for name, node in nodes.items():
             st = G.node_stats(node)
@@ -114,7 +158,6 @@ def run_compose(state: RunState) -> int:
             except Exception as exc:  # noqa: BLE001
                 state.metrics = {"error": f"{type(exc).__name__}: {exc}"}
         state.extra["cpu_total_s"] = G.cpu_seconds() - cpu0
-        _stop_recorder_process(state)
         if mon is not None:
             try:
                 cg.executor.remove_node(mon.node)
@@ -122,6 +165,15 @@ def run_compose(state: RunState) -> int:
             except Exception:  # noqa: BLE001  (teardown)
                 pass
         cg.close()
+        if tap is not None:  # after the nodes' last messages; the recorder then drains the ring and finalises
+            tap.close()
+            set_publish_tap(None)
+        _stop_recorder_process(state)
+        if tap is not None:
+            state.extra["tap"] = tap.stats()
+            tap.unlink()
+            if tap.dropped:
+                log(f"WARNING: the bag tap dropped {tap.dropped} of {tap.published} messages (ring full: recorder too slow or dead)")
     return code
 
 

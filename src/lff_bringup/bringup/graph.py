@@ -594,6 +594,11 @@ def run_node(argv: Sequence[str] | None = None) -> int:
                 status(who, f"callback raised {type(exc).__name__}: {exc}")
                 code = EXIT_CALLBACK_ERROR
                 break
+        if rclpy.ok():  # the command fades to zero while the loop still ticks, before anything is torn down
+            from lff_common.node_support import stop_while_ticking
+
+            stop_while_ticking(list(nodes.values()), lambda t: executor.spin_once(timeout_sec=t),
+                               "signal" if stop.is_set() else "node failure")
     finally:
         if a.stats_out is not None and nodes:
             try:

@@ -70,10 +70,11 @@ def parse_args(argv: Sequence[str] | None) -> tuple[argparse.Namespace, list[str
                    help=f"{', '.join(G.METHODS)} or SCHEDULE/PASSIVITY (default {G.DEFAULT_METHOD}: logistic + TDPA)")
     p.add_argument("--duration", type=float, default=None, help="stop after S seconds (sim default: the whole trajectory)")
     p.add_argument("--record", type=Path, default=None, metavar="DIR", help="record a rosbag2 bag into DIR")
-    p.add_argument("--recorder", choices=("process", "composed"), default="process",
-                   help="--record with --compose: the recorder in its own process (default: it takes the other "
-                        "core; composed, its ~15 subscriptions and writer thread share the graph's thread and "
-                        "GIL) or composed into the graph's process (no transport loss possible)")
+    p.add_argument("--recorder", choices=("tap", "process", "composed"), default="tap",
+                   help="--record with --compose: tap (default): the recorder process reads the composed nodes' "
+                        "published bytes from shared memory (no DDS reader on the 1 kHz topics) and records the "
+                        "rest over DDS; process: the recorder process subscribes every topic over DDS; composed: "
+                        "the recorder in the graph's process and thread. Other layouts always record over DDS")
     p.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID for every node (default: inherited)")
     layout = p.add_mutually_exclusive_group()
     layout.add_argument("--compose", dest="layout", action="store_const", const="compose",
@@ -122,7 +123,7 @@ class Plan:
     trajectory_s: float | None
     summary_path: Path
     method: tuple[str, str]
-    recorder: str = ""                        # "", "class" or "process"
+    recorder: str = ""                        # "", "class", "process" or "tap" (a process fed by the bag tap)
 
     @property
     def sim(self) -> bool:
@@ -196,7 +197,7 @@ def prepare(argv: Sequence[str] | None = None) -> Plan:
         duration = (trajectory_s or 0.0) + float(values["master_device_sim"]["trajectory.start_delay"])
     recorder = ""
     if a.record is not None:
-        recorder = _recorder_kind(a.recorder)
+        recorder = _recorder_kind(a.recorder if a.layout == "compose" and not a.groups else "process")
         if not recorder:
             raise ConfigError("--record: no recorder available (lff_bringup.bag.recorder_node is not installed)")
         if a.record.exists() and (not a.record.is_dir() or any(a.record.iterdir())):
@@ -224,12 +225,13 @@ def _recorder_exe() -> str | None:
 
 
 def _recorder_kind(wanted: str = "process") -> str:
-    """``class`` (composed) or ``process`` (``lff-recorder``), the wanted one when it is available."""
+    """``tap`` (``lff-recorder`` fed by the bag tap), ``process`` (``lff-recorder``) or ``class``
+    (composed): the wanted one when it is available."""
     import importlib.util
 
     has_process = _recorder_exe() is not None
-    if wanted == "process" and has_process:
-        return "process"
+    if wanted in ("tap", "process") and has_process:
+        return wanted
     try:
         if importlib.util.find_spec(G.RECORDER.class_path.split(":")[0]) is not None:
             return "class"

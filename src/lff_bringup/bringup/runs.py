@@ -20,11 +20,16 @@ __all__ = ["StopFlag", "RunState"]
 # ------------------------------------------------------------------------------------------- stop flag
 class StopFlag:
     """SIGINT/SIGTERM -> flag (checked by the run loops); a second signal while stopping is ignored so
-    the orderly shutdown is not cut short. Restores the previous handlers on ``restore()``."""
+    the orderly shutdown is not cut short. Restores the previous handlers on ``restore()``.
+
+    ``on_signal`` callbacks run in the handler itself (the main thread, between two bytecodes of a 1 kHz
+    callback at the latest): the composed master's ``request_stop``, so its command starts fading within
+    a tick of the signal instead of when the run loop next looks (up to 50 ms later)."""
 
     def __init__(self) -> None:
         self.event = threading.Event()
         self.signal_name = ""
+        self.on_signal: list[Any] = []
         self._old: dict[int, Any] = {}
         if threading.current_thread() is threading.main_thread():
             for signum in (signal.SIGINT, signal.SIGTERM):
@@ -33,6 +38,8 @@ class StopFlag:
     def _handler(self, signum: int, _frame: Any) -> None:
         if not self.event.is_set():
             self.signal_name = signal.Signals(signum).name
+            for fn in self.on_signal:
+                fn(self.signal_name)
         self.event.set()
 
     def is_set(self) -> bool:
@@ -69,7 +76,9 @@ def _wait_matched(state: RunState, mon: Monitor, spin: Any, check_failure: Any) 
     plan = state.plan
     topics = G.key_topics(plan.args.mode)
     graph = {n.name for n in plan.graph_nodes}
-    if plan.recorder:
+    if plan.recorder == "tap":
+        graph.add(G.RECORDER.name)  # the tap carries the key topics: the recorder only has to be there
+    elif plan.recorder:
         # the recorder subscribes a topic once it has a publisher: wait until it records every key topic
         graph.add(G.RECORDER.name)
         recorded = [kt.topic for kt in topics] + [G.T_MASTER_STATE, G.T_SLAVE_STATE] + ([G.T_TARGET] if plan.sim else [])
@@ -124,13 +133,15 @@ def _recorder_params(plan: Plan, Parameter: Any) -> list[Any]:
     return [Parameter("bag", Parameter.Type.STRING, str(plan.args.record.resolve()))]
 
 
-def _start_recorder_process(plan: Plan) -> Any:
+def _start_recorder_process(plan: Plan, tap: str | None = None) -> Any:
+    """``lff-recorder`` in its own session (its bag from ``--record``; ``tap``: the bag tap's file)."""
     import subprocess
 
     from .supervisor import _pdeathsig, child_env
 
     exe = _recorder_exe() or "lff-recorder"
-    cmd = [exe, "--ros-args", "-r", f"__node:={G.RECORDER.name}", "-p", f"bag:={plan.args.record.resolve()}", *plan.ros_args]
+    cmd = [exe, "--ros-args", "-r", f"__node:={G.RECORDER.name}", "-p", f"bag:={plan.args.record.resolve()}",
+           *(["-p", f"tap:={tap}"] if tap else []), *plan.ros_args]
     return subprocess.Popen(cmd, env=child_env(plan.domain_id, executable=exe), start_new_session=True,
                             preexec_fn=_pdeathsig, stdin=subprocess.DEVNULL)
 

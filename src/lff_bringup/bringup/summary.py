@@ -113,7 +113,7 @@ def build_summary(state: RunState) -> dict[str, Any]:
         "mode": plan.args.mode,
         "layout": plan.args.layout,
         "executor": plan.args.executor,
-        "recorder": {"class": "composed", "process": "process"}.get(plan.recorder) if plan.recorder else None,
+        "recorder": {"class": "composed", "process": "process", "tap": "tap"}.get(plan.recorder) if plan.recorder else None,
         "rt_priority": plan.args.rt_priority,
         "only": plan.args.only,
         "method": f"{plan.method[0]}/{plan.method[1]}",
@@ -130,5 +130,6 @@ def build_summary(state: RunState) -> dict[str, Any]:
         "channel": channel_summary(routes) if routes else {},
         "metrics": state.metrics,
         "record_dir": str(plan.args.record) if plan.args.record else None,
-        **{k: v for k, v in state.extra.items() if k in ("escalations", "leftover_pids", "exits", "log_dir", "fault_grace", "stop_s")},
+        **{k: v for k, v in state.extra.items() if k in ("escalations", "leftover_pids", "exits", "log_dir", "fault_grace", "stop_s",
+                                                   "stop_fade", "tap", "recorder_failure", "rt")},
     }

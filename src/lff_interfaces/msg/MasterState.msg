@@ -1,7 +1,7 @@
 # Diagnostics of the master-side controller, one sample per control tick. Arrays: one entry per DoF.
 std_msgs/Header header
 uint64 seq                 # controller tick counter
-string state               # safety state: waiting, ready, active, fault, estop
+string state               # safety state: waiting, ready, active, fault, estop, stopping
 string gain_schedule       # none, constant, linear, logistic
 string passivity_method    # none, full, model_based, tdpa
 float64[] alpha            # local force feedback gain alpha(F_e) [1] (paper eq. 3)
