@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import signal
 import sys
 import tempfile
 import time
@@ -101,6 +103,18 @@ def run_isolate(state: RunState) -> int:
     tmp = tempfile.TemporaryDirectory(prefix="lff-bringup-")
     log_dir = plan.args.log_dir or Path(tmp.name) / "logs"
     sup = Supervisor(log_dir, exit_codes={G.EXIT_CALLBACK_ERROR: "a callback raised", G.EXIT_STARTUP_ERROR: "start-up failed"})
+
+    def stop_master_now(_signal_name: str) -> None:
+        # a stop is a safety event: the master's process starts its fade (while its loop ticks) at once,
+        # not when the run loop next looks; the rest stops after it (STOP_STAGES)
+        for child in sup.children.values():
+            if "master_controller" in child.name.split("+") and child.proc.poll() is None:
+                try:
+                    os.kill(child.proc.pid, signal.SIGINT)
+                except ProcessLookupError:
+                    pass
+
+    state.stop.on_signal.append(stop_master_now)
     state.extra["log_dir"] = str(log_dir)
     want_traces = plan.sim and not plan.args.no_metrics
     ctx = Context()

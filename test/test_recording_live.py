@@ -1,0 +1,218 @@
+"""Recording through the bag tap, and the stop, on the live graph (issue 15).
+
+- The tap's bag and a DDS recorder's bag of the same run hold the same messages: every CDR byte string of
+  the lff topics, in order, to the message (from the DDS recorder's first one on: it can only see what is
+  published after it matched), with the same types, schemas, offered QoS and type hashes.
+- A recorder killed with SIGKILL during the run is reported and the run goes on to its end; the bag up
+  to the kill is valid after ``lff-bag recover``.
+- SIGINT/SIGTERM during contact, composed and isolated: the force command fades to an exact zero at most
+  ``fade_time_s`` + one period after the signal while the loop still ticks (no gap in the command stream
+  longer than two periods plus the late-tick margin), before anything else stops.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+pytest.importorskip("rclpy")
+pytest.importorskip("mcap")
+
+import fault_injector as fi  # noqa: E402
+from lff_bringup.bag.bagio import check_bag, read_metadata_yaml, recover  # noqa: E402
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+FADE_TIME_S = 0.05
+PERIOD_S = 0.001
+SIGNAL_SLACK_S = 0.004   # signal delivery + the handler's wait for the running tick, on a shared 2-core box
+LATE_S = 0.0015          # a tick later than this is "late" (the benchmarks' threshold)
+HOT = "/lff/master/force_command"
+
+
+def _domain() -> int:
+    dom = os.environ.get("ROS_DOMAIN_ID", "")
+    return int(dom) if dom.isdigit() and 1 <= int(dom) <= 101 else fi.domain_id()
+
+
+def _rt_args() -> list[str]:
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    except (PermissionError, OSError):
+        return []
+    return ["--rt-priority", "50"]
+
+
+def _messages(bag: Path) -> tuple[dict[str, list[bytes]], dict[str, Any], dict[str, bytes]]:
+    """Per topic: the CDR payloads in file (write) order; the channels' metadata; the schemas' text."""
+    from mcap.reader import make_reader
+
+    (path,) = sorted(bag.glob("*.mcap"))
+    out: dict[str, list[bytes]] = {}
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        channels = {c.topic: dict(c.metadata) for c in summary.channels.values()}
+        schemas = {c.topic: summary.schemas[c.schema_id].data for c in summary.channels.values()}
+        for _schema, channel, message in reader.iter_messages(log_time_order=False):
+            out.setdefault(channel.topic, []).append(bytes(message.data))
+    return out, channels, schemas
+
+
+def _pids_with(text: bytes) -> list[int]:
+    pids = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                if text in (d / "cmdline").read_bytes():
+                    pids.append(int(d.name))
+            except OSError:
+                pass
+    return pids
+
+
+def test_tap_bag_equals_a_dds_recorders_bag(tmp_path: Path) -> None:
+    domain = _domain()
+    env = fi.graph_env(domain)
+    dds_bag, tap_bag = tmp_path / "dds", tmp_path / "tap"
+    exe = str(Path(sys.executable).parent / "lff-recorder")
+    rec = subprocess.Popen([exe, "--ros-args", "-r", "__node:=dds_recorder", "-p", f"bag:={dds_bag}",
+                            "-p", "record_parameters:=false"], env=env, start_new_session=True,
+                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        proc = subprocess.run([sys.executable, "-m", "lff_bringup.bringup", "--record", str(tap_bag), "--duration", "4",
+                               "--quiet", "--domain-id", str(domain)], env=env, capture_output=True, text=True, timeout=180)
+        assert proc.returncode == 0, proc.stderr[-3000:]
+    finally:
+        time.sleep(1.0)  # the DDS recorder's reliable readers take the last messages
+        os.killpg(rec.pid, signal.SIGINT)
+        _out, err = rec.communicate(timeout=30)
+    assert rec.returncode == 0, err[-2000:]
+    summary = json.loads((tap_bag / "summary.json").read_text())
+    assert summary["recorder"] == "tap"
+    tap = summary["tap"]
+    assert tap["dropped"] == 0 and tap["published"] > 50_000, tap
+    assert check_bag(tap_bag) == [] and check_bag(dds_bag) == []
+    custom = read_metadata_yaml(tap_bag)["custom_data"]
+    tap_note = json.loads(custom["lff.tap"])
+    assert tap_note["read"] == tap_note["published"] == tap["published"] and tap_note["dropped"] == 0
+
+    tap_msgs, tap_channels, tap_schemas = _messages(tap_bag)
+    dds_msgs, dds_channels, dds_schemas = _messages(dds_bag)
+    hot = sorted(t for t, m in tap_msgs.items() if len(m) > 1000)
+    assert HOT in hot and len(hot) >= 15, hot
+    assert sum(len(tap_msgs[t]) for t in hot) == tap["published"]  # every published message is in the bag
+    for topic in hot:
+        a, b = tap_msgs[topic], dds_msgs.get(topic, [])
+        assert len(b) > 1000, (topic, len(b))
+        i0 = a.index(b[0])  # the DDS recorder's first message, found in the tap's stream
+        assert a[i0:] == b, (topic, len(a) - i0, len(b))  # then the same bytes, to the message, to the end
+        assert tap_schemas[topic] == dds_schemas[topic], topic
+        assert tap_channels[topic]["topic_type_hash"] == dds_channels[topic]["topic_type_hash"], topic
+        assert tap_channels[topic]["topic_type_hash"].startswith("RIHS01_")
+        assert tap_channels[topic]["offered_qos_profiles"] == dds_channels[topic]["offered_qos_profiles"], topic
+
+
+def test_a_killed_recorder_is_reported_and_the_run_goes_on(tmp_path: Path) -> None:
+    domain = _domain()
+    bag = tmp_path / "bag"
+    b = fi.Bringup(["--record", str(bag), "--duration", "6", "--domain-id", str(domain)], tmp_path / "run", domain)
+    try:
+        deadline = time.monotonic() + 60
+        while not b.has_line("running for") and time.monotonic() < deadline and b.proc.poll() is None:
+            time.sleep(0.05)
+        time.sleep(1.5)
+        pids = _pids_with(f"tap:=".encode())
+        pids = [p for p in pids if str(bag).encode() in Path(f"/proc/{p}/cmdline").read_bytes()]
+        assert len(pids) == 1, pids
+        os.kill(pids[0], signal.SIGKILL)
+        t_kill = time.monotonic()
+        rc = b.wait(120)
+    finally:
+        if b.proc.poll() is None:
+            b.kill()
+    summary = json.loads(b.summary_path.read_text())
+    assert rc == 0 and summary["status"] == "completed", (rc, summary.get("status"), b.stderr[-2000:])
+    assert "recorder process exited" in summary["recorder_failure"], summary.get("recorder_failure")
+    assert b.has_line("the run goes on")
+    assert time.monotonic() - t_kill > 3.0  # the run went on to its planned end
+    master = summary["nodes"]["master_controller"]
+    assert master["ticks"] >= 0.9 * 1000 * 6, master  # the loop kept ticking after the kill
+    assert summary["metrics"]["samples"] > 4000
+    # the bag up to the kill: recover makes it valid
+    report = recover(bag)
+    assert check_bag(bag) == [], report
+    assert read_metadata_yaml(bag)["message_count"] > 10_000
+
+
+def _contact(rec: Any) -> bool:
+    from lff_interfaces.msg import SlaveState
+
+    msgs = rec.messages(fi.T_SLAVE_STATE, SlaveState)[-5:]
+    return bool(msgs) and all(m.f_e[0] > 5.0 for m in msgs)
+
+
+@pytest.mark.parametrize("layout,signum", [("--compose", signal.SIGINT), ("--compose", signal.SIGTERM),
+                                           ("--isolate", signal.SIGINT), ("--isolate", signal.SIGTERM)])
+def test_a_stop_in_contact_fades_the_command_while_the_loop_ticks(tmp_path: Path, layout: str, signum: int) -> None:
+    import rclpy
+    from geometry_msgs.msg import WrenchStamped
+    from lff_interfaces.msg import SlaveState
+    from rclpy.context import Context
+    from rclpy.experimental import EventsExecutor
+
+    domain = _domain()
+    bag = tmp_path / "bag"
+    b = fi.Bringup([layout, "--record", str(bag), "--domain-id", str(domain), "--no-metrics", *_rt_args()],
+                   tmp_path / "run", domain)
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    ex = EventsExecutor(context=ctx)
+    rec = fi.Recorder(ctx, {fi.T_SLAVE_STATE: SlaveState, fi.T_CMD: WrenchStamped}, node_name="stop_probe")
+    ex.add_node(rec.node)
+    try:
+        assert fi.spin_until(ex, lambda: b.has_line("running for"), 90.0), b.stderr[-2000:]
+        assert fi.spin_until(ex, lambda: _contact(rec), 40.0), "no contact seen"
+        fi.spin_for(ex, 0.3)
+        t_signal = time.time()
+        os.kill(b.proc.pid, signum)
+        rc = b.wait(60)
+    finally:
+        rec.node.destroy_node()
+        ex.shutdown()
+        ctx.try_shutdown()
+        if b.proc.poll() is None:
+            b.kill()
+    assert rc == 0, b.stderr[-3000:]
+    # the command stream as the master published it (the bag: the tap or the DDS recorder)
+    from lff_bringup.bag.bagio import read_bag
+
+    cmd = read_bag(bag, [HOT])[HOT]
+    t = cmd["header.stamp.sec"] + cmd["header.stamp.nanosec"] * 1e-9
+    u = cmd["wrench.force.x"]
+    before = t < t_signal
+    assert np.abs(u[before][-50:]).max() > 1.0, "the command was not in contact when the signal came"
+    zero = np.flatnonzero((t >= t_signal) & np.all(np.stack([cmd[f"wrench.force.{a}"] for a in "xyz"]) == 0.0, axis=0))
+    assert zero.size, "no exact zero after the signal"
+    t_zero = t[zero[0]]
+    fade = (t >= t_signal - PERIOD_S) & (t <= t_zero)
+    gaps = np.diff(t[fade])
+    row = {"layout": layout, "signal": signal.Signals(signum).name, "zero_after_signal_ms": (t_zero - t_signal) * 1e3,
+           "fade_commands": int(fade.sum()), "max_gap_ms": float(gaps.max() * 1e3) if gaps.size else None,
+           "u_at_signal_N": float(u[before][-1])}
+    print(f"[stop] {row}", flush=True)
+    assert t_zero - t_signal <= FADE_TIME_S + PERIOD_S + SIGNAL_SLACK_S, row
+    assert gaps.size >= 20 and gaps.max() <= 2 * PERIOD_S + LATE_S, row  # the loop ticked through the fade
+    after = t >= t_zero
+    assert np.all(u[after] == 0.0), "a non-zero command after the zero"
+    assert b.has_line("force command faded to 0") or layout == "--isolate"
