@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Bag reading speed: decoded messages per second of :class:`lff_bringup.bag.bagio.BagReader` (ROS-free).
+"""Bag reading speed: decoded messages per second of :class:`lff_bringup.bag.reader.BagReader` (ROS-free).
 
 Writes a synthetic bag of the graph's heavy topics (WrenchStamped, Twist, PortEnergy, MasterState,
 SlaveState; ``--messages`` in total, default 100k) with the same writer as the recorder, then reads every
@@ -25,7 +25,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "src"))
 
-from lff_bringup.bag.bagio import BagReader, BagWriter, MessageDefinitionSource  # noqa: E402
+from lff_bringup.bag import BagReader, BagWriter, MessageDefinitionSource  # noqa: E402
 
 
 def _messages(store):

@@ -147,7 +147,7 @@ def main(argv: list[str] | None = None) -> int:
         published = int(done[0][1])
         acked = all(d[2] == "1" for d in done)
 
-        from lff_bringup.bag.bagio import BagReader, check_bag
+        from lff_bringup.bag import BagReader, check_bag
 
         reader = BagReader(bag)
         counts = {t: reader.topics[t]["count"] for t in reader.topics if t.startswith(prefix)}

@@ -20,7 +20,7 @@ pytest.importorskip("rosbags")
 pytest.importorskip("matplotlib")
 
 from lff_bringup.bag import analyze as A  # noqa: E402
-from lff_bringup.bag.bagio import BagWriter, check_bag, qos_dict  # noqa: E402
+from lff_bringup.bag import BagWriter, check_bag, qos_dict  # noqa: E402
 from lff_bringup.config import resolve_graph  # noqa: E402
 from lff_bringup.offline.lockstep import run_lockstep  # noqa: E402
 from lff_bringup.offline.plots import plot_fig15, plot_run  # noqa: E402

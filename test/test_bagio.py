@@ -1,4 +1,4 @@
-"""ROS-free tests of lff_bringup.bag.bagio: the rosbag2 (Jazzy v9, MCAP) writer, recovery and the fast reader.
+"""ROS-free tests of the lff_bringup.bag library: the rosbag2 (Jazzy v9, MCAP) writer, recovery and the fast reader.
 
 Messages are serialized with ``rosbags`` (no rclpy), so these run on any machine with the analysis extras.
 Compatibility is checked against what Jazzy's rosbag2 reads (PLATFORM.md, "rosbag2 files without rosbag2"):
@@ -24,8 +24,7 @@ pytest.importorskip("rosbags")
 from mcap.reader import make_reader  # noqa: E402
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore  # noqa: E402
 
-from lff_bringup.bag import bagio  # noqa: E402
-from lff_bringup.bag.bagio import (  # noqa: E402
+from lff_bringup.bag import (  # noqa: E402
     METADATA_V9_KEYS,
     QOS_KEYS,
     TOPIC_METADATA_KEYS,
@@ -33,11 +32,18 @@ from lff_bringup.bag.bagio import (  # noqa: E402
     BagReader,
     BagWriter,
     MessageDefinitionSource,
+    bag_info,
+    build_metadata,
     check_bag,
+    metadata_problems,
     qos_dict,
+    qos_yaml,
     read_metadata_yaml,
     recover,
 )
+from lff_bringup.bag.metadata import _lib_version  # noqa: E402
+from lff_bringup.bag.reader import _flatten_obj  # noqa: E402
+from lff_bringup.bag.writer import _FAST_MCAP_VERSIONS  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 LFF_MSGS = ("MasterState", "SlaveState", "OperatorTarget", "PortEnergy", "ChannelStats")
@@ -139,17 +145,17 @@ def test_metadata_v9_has_every_key_and_counts(tmp_path: Path, store) -> None:
             assert set(q) == set(QOS_KEYS)
             assert q["reliability"] == "reliable" and q["durability"] == "volatile" and q["history"] == "unknown"
             assert q["deadline"] == {"sec": 9223372036, "nsec": 854775807}
-    assert bagio.metadata_problems(meta) == []
+    assert metadata_problems(meta) == []
     assert check_bag(bag) == []
 
 
 def test_metadata_problems_names_missing_keys() -> None:
-    meta = bagio.build_metadata(relative_path="x_0.mcap", topics=[], starting_time_ns=0, duration_ns=0,
+    meta = build_metadata(relative_path="x_0.mcap", topics=[], starting_time_ns=0, duration_ns=0,
                                 message_count=0)
-    assert bagio.metadata_problems(meta) == []
+    assert metadata_problems(meta) == []
     for key in METADATA_V9_KEYS:
         broken = {k: v for k, v in meta.items() if k != key}
-        assert any(key in p for p in bagio.metadata_problems(broken)), key
+        assert any(key in p for p in metadata_problems(broken)), key
 
 
 def test_readable_with_rosbags_anyreader(tmp_path: Path, store) -> None:
@@ -243,7 +249,7 @@ def test_qos_dict_names_and_infinite_times() -> None:
     assert q["deadline"] == {"sec": 1, "nsec": 500_000_000}
     assert q["lifespan"] == {"sec": 9223372036, "nsec": 854775807}
     assert list(q) == list(QOS_KEYS)
-    back = yaml.safe_load(bagio.qos_yaml([q]))
+    back = yaml.safe_load(qos_yaml([q]))
     assert back == [q]
 
 
@@ -314,7 +320,7 @@ def test_recover_after_truncation_mid_chunk(tmp_path: Path, store) -> None:
     with open(path, "r+b") as f:
         f.truncate(cut)
     assert check_bag(bag)  # not finalised: no metadata.yaml, no summary
-    info = bagio.bag_info(bag)
+    info = bag_info(bag)
     assert not info["finalised"] and info["topics"]["/lff/master/state"]["count"] == 4 * per_batch
 
     report = recover(bag)
@@ -409,7 +415,7 @@ def test_fast_reader_matches_rosbags_field_by_field(tmp_path: Path, store) -> No
         msgs = expected[topic]
         lists: dict[str, list] = {}
         for msg in msgs:
-            bagio._flatten_obj(msg, "", lists)
+            _flatten_obj(msg, "", lists)
         assert set(cols) - {"log_time"} == set(lists), topic
         for name, vals in lists.items():
             got = cols[name]
@@ -486,7 +492,7 @@ def test_fast_chunk_builder_writes_the_same_bytes_as_the_stock_writer(tmp_path: 
     for fast in (False, True):
         bag = tmp_path / ("fast" if fast else "stock") / "same"
         w = BagWriter(bag, flush_period_s=3600.0, fast=fast)
-        assert w.fast_path is (fast and bagio._lib_version("mcap") in bagio._FAST_MCAP_VERSIONS)
+        assert w.fast_path is (fast and _lib_version("mcap") in _FAST_MCAP_VERSIONS)
         cids = [w.add_topic("/lff/master/state", "lff_interfaces/msg/MasterState"),
                 w.add_topic("/lff/master/ft_wrench", "geometry_msgs/msg/WrenchStamped")]
         for k in range(700):

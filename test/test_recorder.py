@@ -33,7 +33,7 @@ from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 
-from lff_bringup.bag.bagio import BagReader, bag_info, check_bag, read_metadata_yaml, recover  # noqa: E402
+from lff_bringup.bag import BagReader, bag_info, check_bag, read_metadata_yaml, recover  # noqa: E402
 from lff_common.qos import CONTROL_PUB_QOS  # noqa: E402
 
 lff_msgs = pytest.importorskip("lff_interfaces.msg")

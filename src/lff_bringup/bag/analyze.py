@@ -1,6 +1,6 @@
 """``lff-analyze BAG [BAG ...] --out DIR [--remap role:=/topic ...]``: metrics and figures from bags.
 
-For each bag: the topics are read into numpy (:class:`lff_bringup.bag.bagio.BagReader`), put on one time base
+For each bag: the topics are read into numpy (:class:`lff_bringup.bag.reader.BagReader`), put on one time base
 and turned into the series the offline experiment uses (``t, x_d, x_m, x_s, v_m, f_h, f_e, f_c, f_m,
 alpha, alpha_dot, gamma, phase_contact, ...``); the metrics are computed exactly as the offline lockstep and
 the live bringup summary compute them (:func:`lff_bringup.offline.lockstep.compute_run_metrics` ->
@@ -39,7 +39,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from lff_bringup.bag.bagio import BagError, BagReader
+from lff_bringup.bag import BagError, BagReader
 from lff_bringup.offline.metrics import MetricParams
 
 __all__ = ["ROLES", "Run", "load_run", "run_metrics", "analyze", "write_run_bag", "main"]
@@ -613,7 +613,7 @@ def write_run_bag(
     """
     from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-    from lff_bringup.bag.bagio import BagWriter, MessageDefinitionSource, qos_dict
+    from lff_bringup.bag import BagWriter, MessageDefinitionSource, qos_dict
 
     src = MessageDefinitionSource()
     store = get_typestore(Stores.ROS2_JAZZY)

@@ -17,7 +17,7 @@ import json
 import sys
 from typing import Sequence
 
-from lff_bringup.bag.bagio import BagError, bag_info, check_bag, format_info, recover
+from lff_bringup.bag import BagError, bag_info, check_bag, format_info, recover
 
 __all__ = ["main", "build_parser"]
 

@@ -5,7 +5,7 @@
   publisher. Subscriptions are ``raw=True`` (CDR bytes, no deserialisation) with RECORDER_SUB_QOS depth,
   adapted to the publishers' offers the way rosbag2 does (RELIABLE when every publisher is reliable,
   TRANSIENT_LOCAL when every publisher is).
-- Bag: :class:`lff_bringup.bag.bagio.BagWriter` (schemas with the full ``.msg`` text, channels with
+- Bag: :class:`lff_bringup.bag.writer.BagWriter` (schemas with the full ``.msg`` text, channels with
   ``offered_qos_profiles`` and ``topic_type_hash`` from the publishers' endpoint info); log time = publish
   time = receive time (``time.time_ns()``, or the node clock with ``use_sim_time``).
 - Callbacks only append to a queue; a writer thread writes, and closes a chunk / flushes the file every
@@ -40,7 +40,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from lff_bringup.bag.bagio import BagError, BagWriter, MessageDefinitionSource, qos_dict
+from lff_bringup.bag import BagError, BagWriter, MessageDefinitionSource, qos_dict
 from lff_common.qos import RECORDER_SUB_QOS
 
 __all__ = ["RecorderNode", "PARAMETERS_TOPIC", "ALWAYS_WITH_ALL_LFF", "import_message_type", "main"]
