@@ -8,7 +8,9 @@ finalised bags from their chunk indexes and unfinished ones (after a crash) by s
 
 Why hand-written: ``rosbags``' readers (``AnyReader``) read these bags, but decode one message at a time;
 ``benchmarks/bench_bag_read.py`` measures this reader against decoding one by one with the rosbags
-deserializer (~17x faster, 100k messages of the graph's heavy topics cold in well under a second).
+deserializer: 100k messages of the graph's heavy topics (5 topics, zstd) read cold in 0.16 s
+(634k msg/s, warm 0.14 s), against 2.5 s decoding them one by one with ``deserialize_cdr`` (40k msg/s):
+~16x, measured here with the split modules.
 """
 
 from __future__ import annotations
