@@ -25,8 +25,9 @@ storage_plugin=StoragePlugin.MCAP)``, measured with ``benchmarks/bench_bag_write
   (``ros2 bag reindex`` wants ``<bag>_N.mcap``), channels lack ``topic_type_hash``, the ``rosbag2``
   record lacks ``ROS_DISTRO``; it also writes sequence 0, publish time = log time (``write`` cannot take
   ``publish_time_ns``) and chunk CRC 0 (recovery cannot tell a corrupt chunk);
-- speed: 3.6-3.7 us a message here with the fast chunk builder, rosbags 4.0 us, the stock ``mcap`` chunk
-  builder 5.5 us (300k WrenchStamped, none or zstd, including close).
+- speed is not the reason: 3.6-4.0 us a message here with the fast chunk builder, rosbags 3.9-4.0 us
+  (two runs on a shared 2-core machine: the same within noise), the stock ``mcap`` chunk builder 5.5 us
+  (300k WrenchStamped, none or zstd, including close).
 """
 
 from __future__ import annotations
