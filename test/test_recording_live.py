@@ -28,7 +28,7 @@ pytest.importorskip("rclpy")
 pytest.importorskip("mcap")
 
 import fault_injector as fi  # noqa: E402
-from lff_bringup.bag.bagio import check_bag, read_metadata_yaml, recover  # noqa: E402
+from lff_bringup.bag import check_bag, read_metadata_yaml, recover  # noqa: E402
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -195,7 +195,7 @@ def test_a_stop_in_contact_fades_the_command_while_the_loop_ticks(tmp_path: Path
             b.kill()
     assert rc == 0, b.stderr[-3000:]
     # the command stream as the master published it (the bag: the tap or the DDS recorder)
-    from lff_bringup.bag.bagio import read_bag
+    from lff_bringup.bag import read_bag
 
     cmd = read_bag(bag, [HOT])[HOT]
     t = cmd["header.stamp.sec"] + cmd["header.stamp.nanosec"] * 1e-9
