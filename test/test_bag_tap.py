@@ -31,7 +31,7 @@ def test_records_round_trip_in_order_across_the_wrap(tmp_path: Path) -> None:
         data = rng.bytes(int(rng.integers(0, 400)))
         rec = (i % 2, 1_000_000 + i, data)
         assert ring.put(*rec)
-        sent.append(rec)
+        sent.append((*rec[:2], data + bytes(-len(data) % 4)))  # zero-padded to 4 bytes, as DDS delivers it
         if i % 50 == 49:
             got.extend(reader.read())
     got.extend(reader.read())
@@ -64,7 +64,7 @@ def test_close_is_seen_by_the_reader_and_stops_the_producer(tmp_path: Path) -> N
     assert ring.put(idx, 1, b"a") and not reader.closed
     ring.close()
     assert reader.closed and not ring.put(idx, 2, b"b")
-    assert list(reader.read()) == [(idx, 1, b"a")]
+    assert list(reader.read()) == [(idx, 1, b"a\0\0\0")]
     reader.close()
     ring.unlink()
     assert not ring.path.exists()

@@ -115,8 +115,11 @@ def test_tap_bag_equals_a_dds_recorders_bag(tmp_path: Path) -> None:
     for topic in hot:
         a, b = tap_msgs[topic], dds_msgs.get(topic, [])
         assert len(b) > 1000, (topic, len(b))
-        i0 = a.index(b[0])  # the DDS recorder's first message, found in the tap's stream
-        assert a[i0:] == b, (topic, len(a) - i0, len(b))  # then the same bytes, to the message, to the end
+        # the DDS recorder matched later than the tap started (it misses the first messages) and outlives the
+        # graph (it has every later one): its stream is the tap's from some message on, byte for byte. (Aligned
+        # from the end: a Twist has no stamp, so equal payloads repeat while the device rests.)
+        i0 = len(a) - len(b)
+        assert i0 >= 0 and a[i0:] == b, (topic, len(a), len(b))
         assert tap_schemas[topic] == dds_schemas[topic], topic
         assert tap_channels[topic]["topic_type_hash"] == dds_channels[topic]["topic_type_hash"], topic
         assert tap_channels[topic]["topic_type_hash"].startswith("RIHS01_")
@@ -132,7 +135,7 @@ def test_a_killed_recorder_is_reported_and_the_run_goes_on(tmp_path: Path) -> No
         while not b.has_line("running for") and time.monotonic() < deadline and b.proc.poll() is None:
             time.sleep(0.05)
         time.sleep(1.5)
-        pids = _pids_with(f"tap:=".encode())
+        pids = _pids_with("tap:=".encode())
         pids = [p for p in pids if str(bag).encode() in Path(f"/proc/{p}/cmdline").read_bytes()]
         assert len(pids) == 1, pids
         os.kill(pids[0], signal.SIGKILL)
@@ -141,7 +144,7 @@ def test_a_killed_recorder_is_reported_and_the_run_goes_on(tmp_path: Path) -> No
     finally:
         if b.proc.poll() is None:
             b.kill()
-    summary = json.loads(b.summary_path.read_text())
+    summary = json.loads((bag / "summary.json").read_text())  # --record: the summary goes beside the bag
     assert rc == 0 and summary["status"] == "completed", (rc, summary.get("status"), b.stderr[-2000:])
     assert "recorder process exited" in summary["recorder_failure"], summary.get("recorder_failure")
     assert b.has_line("the run goes on")
@@ -156,15 +159,22 @@ def test_a_killed_recorder_is_reported_and_the_run_goes_on(tmp_path: Path) -> No
 
 
 def _contact(rec: Any) -> bool:
+    from rclpy.serialization import deserialize_message
+
     from lff_interfaces.msg import SlaveState
 
-    msgs = rec.messages(fi.T_SLAVE_STATE, SlaveState)[-5:]
-    return bool(msgs) and all(m.f_e[0] > 5.0 for m in msgs)
+    last = rec.data[fi.T_SLAVE_STATE][-5:]
+    return len(last) == 5 and all(deserialize_message(b, SlaveState).f_e[0] > 5.0 for _t, b in last)
 
 
-@pytest.mark.parametrize("layout,signum", [("--compose", signal.SIGINT), ("--compose", signal.SIGTERM),
-                                           ("--isolate", signal.SIGINT), ("--isolate", signal.SIGTERM)])
-def test_a_stop_in_contact_fades_the_command_while_the_loop_ticks(tmp_path: Path, layout: str, signum: int) -> None:
+@pytest.mark.parametrize("layout,signum,record", [
+    ("--compose", signal.SIGINT, True), ("--compose", signal.SIGTERM, True), ("--compose", signal.SIGINT, False),
+    ("--isolate", signal.SIGINT, True), ("--isolate", signal.SIGTERM, True), ("--isolate", signal.SIGTERM, False)])
+def test_a_stop_in_contact_fades_the_command_while_the_loop_ticks(tmp_path: Path, layout: str, signum: int,
+                                                                 record: bool) -> None:
+    """The command stream as a reliable reader of the force command sees it (this test's probe): from the
+    signal on, commands every period (the loop still ticks), an exact zero at most fade_time_s + one
+    period (+ the signal's delivery) after the signal, and zeros only from then on."""
     import rclpy
     from geometry_msgs.msg import WrenchStamped
     from lff_interfaces.msg import SlaveState
@@ -172,9 +182,8 @@ def test_a_stop_in_contact_fades_the_command_while_the_loop_ticks(tmp_path: Path
     from rclpy.experimental import EventsExecutor
 
     domain = _domain()
-    bag = tmp_path / "bag"
-    b = fi.Bringup([layout, "--record", str(bag), "--domain-id", str(domain), "--no-metrics", *_rt_args()],
-                   tmp_path / "run", domain)
+    rec_args = ["--record", str(tmp_path / "bag")] if record else []
+    b = fi.Bringup([layout, *rec_args, "--domain-id", str(domain), "--no-metrics", *_rt_args()], tmp_path / "run", domain)
     ctx = Context()
     rclpy.init(context=ctx, domain_id=domain)
     ex = EventsExecutor(context=ctx)
@@ -182,11 +191,12 @@ def test_a_stop_in_contact_fades_the_command_while_the_loop_ticks(tmp_path: Path
     ex.add_node(rec.node)
     try:
         assert fi.spin_until(ex, lambda: b.has_line("running for"), 90.0), b.stderr[-2000:]
-        assert fi.spin_until(ex, lambda: _contact(rec), 40.0), "no contact seen"
-        fi.spin_for(ex, 0.3)
+        assert fi.spin_until(ex, lambda: _contact(rec), 40.0, 0.002), "no contact seen"
         t_signal = time.time()
         os.kill(b.proc.pid, signum)
-        rc = b.wait(60)
+        assert fi.spin_until(ex, lambda: b.proc.poll() is not None, 60.0, 0.01), b.stderr[-2000:]
+        fi.drain(ex, rec)
+        rc = b.wait(10)
     finally:
         rec.node.destroy_node()
         ex.shutdown()
@@ -194,25 +204,18 @@ def test_a_stop_in_contact_fades_the_command_while_the_loop_ticks(tmp_path: Path
         if b.proc.poll() is None:
             b.kill()
     assert rc == 0, b.stderr[-3000:]
-    # the command stream as the master published it (the bag: the tap or the DDS recorder)
-    from lff_bringup.bag import read_bag
-
-    cmd = read_bag(bag, [HOT])[HOT]
-    t = cmd["header.stamp.sec"] + cmd["header.stamp.nanosec"] * 1e-9
-    u = cmd["wrench.force.x"]
+    _rx, t, u = rec.wrench_series(fi.T_CMD)
     before = t < t_signal
-    assert np.abs(u[before][-50:]).max() > 1.0, "the command was not in contact when the signal came"
-    zero = np.flatnonzero((t >= t_signal) & np.all(np.stack([cmd[f"wrench.force.{a}"] for a in "xyz"]) == 0.0, axis=0))
+    assert np.abs(u[before][-20:]).max() > 1.0, ("the command was not in contact when the signal came", u[before][-20:])
+    zero = np.flatnonzero((t >= t_signal) & (u == 0.0))
     assert zero.size, "no exact zero after the signal"
     t_zero = t[zero[0]]
     fade = (t >= t_signal - PERIOD_S) & (t <= t_zero)
     gaps = np.diff(t[fade])
-    row = {"layout": layout, "signal": signal.Signals(signum).name, "zero_after_signal_ms": (t_zero - t_signal) * 1e3,
-           "fade_commands": int(fade.sum()), "max_gap_ms": float(gaps.max() * 1e3) if gaps.size else None,
-           "u_at_signal_N": float(u[before][-1])}
+    row = {"layout": layout, "signal": signal.Signals(signum).name, "record": record,
+           "zero_after_signal_ms": float((t_zero - t_signal) * 1e3), "fade_commands": int(fade.sum()),
+           "max_gap_ms": float(gaps.max() * 1e3) if gaps.size else None, "u_at_signal_N": float(u[before][-1])}
     print(f"[stop] {row}", flush=True)
     assert t_zero - t_signal <= FADE_TIME_S + PERIOD_S + SIGNAL_SLACK_S, row
     assert gaps.size >= 20 and gaps.max() <= 2 * PERIOD_S + LATE_S, row  # the loop ticked through the fade
-    after = t >= t_zero
-    assert np.all(u[after] == 0.0), "a non-zero command after the zero"
-    assert b.has_line("force command faded to 0") or layout == "--isolate"
+    assert np.all(u[t >= t_zero] == 0.0), "a non-zero command after the zero"

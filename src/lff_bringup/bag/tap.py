@@ -48,6 +48,7 @@ HEADER_BYTES = 16 * 8
 TABLE_CAP = 256 * 1024
 RECORD_HEADER = struct.Struct("<IHHQ")   # payload length, topic index, reserved, log time [ns]
 PAD_TOPIC = 0xFFFF
+_ZEROS = bytes(4)
 DEFAULT_CAPACITY = 64 * 1024 * 1024     # ~25 s of the composed graph's ~2.5 MB/s: a stalled writer's grace
 
 
@@ -133,8 +134,13 @@ class TapRing:
 
     # -- messages --------------------------------------------------------------
     def put(self, topic: int, log_time_ns: int, data: bytes) -> bool:
-        """Copy one message into the ring; False (and counted) when it does not fit. Never blocks."""
-        n = len(data)
+        """Copy one message into the ring; False (and counted) when it does not fit. Never blocks.
+
+        The payload is zero-padded to a multiple of 4 bytes, as the DDS transport delivers serialized
+        messages (a recorder subscribed over DDS gets a 305-byte MasterState as 308 bytes): the tap's bag
+        holds the bytes a DDS recording holds."""
+        n0 = len(data)
+        n = (n0 + 3) & ~3
         size = (RECORD_HEADER.size + n + 7) & ~7
         cap = self.capacity
         w = self._w
@@ -145,7 +151,7 @@ class TapRing:
         if self.closed or need > cap - (w - int(self._hdr[H_READ])):
             self._dropped += 1
             self._hdr[H_DROPPED] = self._dropped
-            self._hdr[H_DROPPED_BYTES] += n
+            self._hdr[H_DROPPED_BYTES] += n0
             self._hdr[H_PUT] = self._put
             return False
         buf = self._data
@@ -155,7 +161,9 @@ class TapRing:
             off = 0
         RECORD_HEADER.pack_into(buf, off, n, topic, 0, log_time_ns)
         start = off + RECORD_HEADER.size
-        buf[start:start + n] = data
+        buf[start:start + n0] = data
+        if n != n0:
+            buf[start + n0:start + n] = _ZEROS[:n - n0]
         self._w = w = w + size
         self._hdr[H_WRITE] = w  # publishes the record
         self._hdr[H_PUT] = self._put
