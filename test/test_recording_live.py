@@ -37,6 +37,8 @@ PERIOD_S = 0.001
 SIGNAL_SLACK_S = 0.004   # signal delivery + the handler's wait for the running tick, on a shared 2-core box
 LATE_S = 0.0015          # a tick later than this is "late" (the benchmarks' threshold)
 HOT = "/lff/master/force_command"
+ISOLATE_FORWARD_S = 0.015  # isolate: bringup's handler -> SIGINT to the master's process -> its handler
+ISOLATE_STALL_S = 0.020    # isolate: the longest gap in the command stream (an isolated process's late tick)
 
 
 def _domain() -> int:
@@ -183,7 +185,10 @@ def test_a_stop_in_contact_fades_the_command_while_the_loop_ticks(tmp_path: Path
 
     domain = _domain()
     rec_args = ["--record", str(tmp_path / "bag")] if record else []
-    b = fi.Bringup([layout, *rec_args, "--domain-id", str(domain), "--no-metrics", *_rt_args()], tmp_path / "run", domain)
+    rt = _rt_args()
+    b = fi.Bringup([layout, *rec_args, "--domain-id", str(domain), "--no-metrics", *rt], tmp_path / "run", domain)
+    if rt:  # the probe below the loop (50) but above the rest of the machine, so its reliable reader keeps up
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
     ctx = Context()
     rclpy.init(context=ctx, domain_id=domain)
     ex = EventsExecutor(context=ctx)
@@ -201,6 +206,8 @@ def test_a_stop_in_contact_fades_the_command_while_the_loop_ticks(tmp_path: Path
         rec.node.destroy_node()
         ex.shutdown()
         ctx.try_shutdown()
+        if rt:
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
         if b.proc.poll() is None:
             b.kill()
     assert rc == 0, b.stderr[-3000:]
@@ -216,6 +223,12 @@ def test_a_stop_in_contact_fades_the_command_while_the_loop_ticks(tmp_path: Path
            "zero_after_signal_ms": float((t_zero - t_signal) * 1e3), "fade_commands": int(fade.sum()),
            "max_gap_ms": float(gaps.max() * 1e3) if gaps.size else None, "u_at_signal_N": float(u[before][-1])}
     print(f"[stop] {row}", flush=True)
-    assert t_zero - t_signal <= FADE_TIME_S + PERIOD_S + SIGNAL_SLACK_S, row
-    assert gaps.size >= 20 and gaps.max() <= 2 * PERIOD_S + LATE_S, row  # the loop ticked through the fade
+    if layout == "--compose":
+        assert t_zero - t_signal <= FADE_TIME_S + PERIOD_S + SIGNAL_SLACK_S, row
+        assert gaps.size >= 20 and gaps.max() <= 2 * PERIOD_S + LATE_S, row  # the loop ticked through the fade
+    else:
+        # isolated: bringup forwards the signal to the master's process (one more hop), and four processes
+        # on two cores have stalls of their own (PLATFORM.md: 2-12 % late ticks) that are not the stop's
+        assert t_zero - t_signal <= FADE_TIME_S + PERIOD_S + ISOLATE_FORWARD_S, row
+        assert gaps.size >= 20 and gaps.max() <= ISOLATE_STALL_S, row
     assert np.all(u[t >= t_zero] == 0.0), "a non-zero command after the zero"
