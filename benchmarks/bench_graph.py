@@ -4,7 +4,9 @@ ticks later than 1.5 ms, CPU % of one core; end to end F/T sample -> force comma
 error, lost messages; checked against the targets of issue 3 for the default layout.
 
 Run: ``make bench`` (all benchmarks) or ``.venv/bin/python benchmarks/bench_graph.py [--duration 15]
-[--layouts compose,compose+record,isolate,split,single,compose+rt,split+rt]``. Results also go to results/bench/bench_graph.json.
+[--layouts compose,compose+record,compose+dds-record,main-job,isolate,split,single,compose+rt,split+rt]
+[--no-probe] [--no-floor]``. Issue 15's check: ``--no-probe --layouts compose,main-job,compose+dds-record``
+prints the late fractions as ratios to the rclpy floor measured first in the same run. Results also go to results/bench/bench_graph.json.
 
 How each number is measured (docs/bringup.md, "Benchmark"):
 - tick periods, late fraction, rate: each node's own ``stats()`` (perf_counter at the start of every tick),
@@ -45,6 +47,8 @@ REPO = Path(__file__).resolve().parents[1]
 LAYOUTS = {
     "compose": ["--compose", "--executor", "events"],
     "compose+record": ["--compose", "--executor", "events", "--record", "{record}"],
+    "compose+dds-record": ["--compose", "--executor", "events", "--record", "{record}", "--recorder", "process"],
+    "main-job": ["--record", "{record}"],  # what `make run` runs (its --duration aside), recorder and metrics included
     "isolate": ["--isolate", "--executor", "events"],
     "split": ["--split", "--executor", "events"],
     "single": ["--compose", "--executor", "single"],
@@ -188,7 +192,8 @@ def run_layout(name: str, duration: float, domain: int, tmp: Path, use_probe: bo
     summary = tmp / f"{name}.summary.json"
     record = tmp / f"{name}.bag"
     args = [a.replace("{record}", str(record)) for a in LAYOUTS[name]]
-    cmd = [sys.executable, "-m", "lff_bringup.bringup", "--duration", str(duration), "--no-metrics", "--quiet",
+    metrics = [] if name == "main-job" else ["--no-metrics"]  # make run collects the metrics traces
+    cmd = [sys.executable, "-m", "lff_bringup.bringup", "--duration", str(duration), *metrics, "--quiet",
            "--summary", str(summary), *args]
     env = dict(os.environ)
     env["ROS_DOMAIN_ID"] = str(domain)
@@ -253,7 +258,69 @@ def run_layout(name: str, duration: float, domain: int, tmp: Path, use_probe: bo
         row.update(probe_metrics(probe, delays))
         probe.close()
     row["lost"] = row.get("lost_probe", 0) + lost_counters
+    row["recorder"] = s.get("recorder")
+    row["tap"] = s.get("tap")
+    if s.get("tap") and (record / "metadata.yaml").is_file():
+        # messages the nodes published (through the tap) that are not in the bag
+        import yaml
+
+        custom = (yaml.safe_load((record / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+                  .get("custom_data") or {})
+        note = json.loads(custom.get("lff.tap", "{}") or "{}")
+        row["bag_lost"] = int(s["tap"]["published"]) - int(note.get("read", 0))
     return row
+
+
+def run_floor(duration: float, domain: int, tmp: Path) -> dict[str, Any]:
+    """bench_rclpy_floor.py (the same traffic, no node code) in this run, for the ratios."""
+    out = tmp / "floor.json"
+    env = dict(os.environ)
+    env["ROS_DOMAIN_ID"] = str(domain)
+    subprocess.run([sys.executable, str(REPO / "benchmarks" / "bench_rclpy_floor.py"), "--duration", str(duration),
+                    "--json", str(out)], env=env, check=True, stdout=subprocess.DEVNULL, timeout=duration + 120)
+    return json.loads(out.read_text())
+
+
+def _worst(row: dict[str, Any], key: str, fn: Any = max) -> float | None:
+    xs = [row["nodes"][n].get(key) for n in NODES if row["nodes"][n].get("ticks")]
+    xs = [x for x in xs if isinstance(x, (int, float))]
+    return fn(xs) if xs else None
+
+
+def ratio_report(rows: list[dict[str, Any]], floor: dict[str, Any]) -> list[dict[str, Any]]:
+    """Issue 15's targets, as ratios to the floor measured in this run: recorded main job late <= 1.5x the
+    floor, rate >= 995 Hz, no gap > 20 ms, 0 messages lost in the bag; the default layout unrecorded late
+    <= 1.3x; recording adds <= 0.1 core to the control process."""
+    by = {r["layout"]: r for r in rows if "error" not in r}
+    fl = max(float(floor["late_fraction"]), 1e-6)
+    out: list[dict[str, Any]] = []
+
+    def add(what: str, value: Any, target: str, ok: bool | None) -> None:
+        out.append({"target": what, "value": value, "limit": target, "pass": ok})
+
+    base = by.get("compose")
+    for name, limit in (("compose", 1.3), ("main-job", 1.5), ("compose+dds-record", None)):
+        r = by.get(name)
+        if r is None:
+            continue
+        late = _worst(r, "late_fraction") or 0.0
+        add(f"{name}: worst-node late / floor", round(late / fl, 2), f"<= {limit}" if limit else "(comparison)",
+            (late / fl <= limit) if limit else None)
+        if name != "compose":
+            rate = _worst(r, "rate_hz", min)
+            gap = _worst(r, "period_ms_max")
+            add(f"{name}: slowest node rate [Hz]", None if rate is None else round(rate, 1), ">= 995",
+                None if rate is None else rate >= 995.0 if name == "main-job" else None)
+            add(f"{name}: longest tick gap [ms]", None if gap is None else round(gap, 1), "<= 20",
+                None if gap is None else gap <= 20.0 if name == "main-job" else None)
+            if base is not None and r.get("cpu_cores") is not None and base.get("cpu_cores") is not None:
+                extra = float(r["cpu_cores"]) - float(base["cpu_cores"])
+                add(f"{name}: control process CPU over unrecorded [cores]", round(extra, 3), "<= 0.1",
+                    extra <= 0.1 if name == "main-job" else None)
+        if name == "main-job":
+            add("main-job: messages published but not in the bag", r.get("bag_lost"), "0",
+                r.get("bag_lost") == 0 if r.get("bag_lost") is not None else False)
+    return out
 
 
 def check_targets(row: dict[str, Any]) -> list[tuple[str, bool, str]]:
@@ -307,6 +374,7 @@ def main() -> int:
     ap.add_argument("--duration", type=float, default=15.0, help="run time per layout [s] (after matching)")
     ap.add_argument("--layouts", default=",".join(LAYOUTS), help=f"comma separated, of {', '.join(LAYOUTS)}")
     ap.add_argument("--no-probe", action="store_true", help="no latency/delay/loss probe (tick and CPU numbers only)")
+    ap.add_argument("--no-floor", action="store_true", help="do not run the rclpy floor first (no ratio table)")
     ap.add_argument("--out", type=Path, default=REPO / "results" / "bench" / "bench_graph.json")
     ap.add_argument("--strict", action="store_true", help="exit 1 when the default layout misses a target")
     a = ap.parse_args()
@@ -325,11 +393,24 @@ def main() -> int:
           f"{', '.join(layouts)}; load average before: {os.getloadavg()[0]:.2f} (other work on the machine skews "
           "every number: compare layouts of one run)")
     rows = []
+    floor = None
     with tempfile.TemporaryDirectory(prefix="lff-bench-") as tmp:
+        if not a.no_floor:
+            print("  running the rclpy floor (bench_rclpy_floor.py) ...", flush=True)
+            floor = run_floor(a.duration, domain, Path(tmp))
         for name in layouts:
             print(f"  running {name} ...", flush=True)
             rows.append(run_layout(name, a.duration, domain, Path(tmp), not a.no_probe))
     print_table(rows)
+    ratios: list[dict[str, Any]] = []
+    if floor is not None:
+        print(f"\nrclpy floor (same run): worst timer late {100 * floor['late_fraction']:.3f} %, "
+              f"slowest {floor['rate_hz_min']:.1f} Hz, {floor['cpu_cores']:.2f} cores")
+        print("targets (issue 15), as ratios to the floor of this run:")
+        for t in ratio_report(rows, floor):
+            flag = {True: "PASS", False: "MISS", None: "    "}[t["pass"]]
+            print(f"  [{flag}] {t['target']:55s} {str(t['value']):>8s}   {t['limit']}")
+            ratios.append(t)
     default = next((r for r in rows if r["layout"] == "compose" and "error" not in r), None)
     failed = False
     if default is not None:
@@ -339,7 +420,8 @@ def main() -> int:
             print(f"  [{'PASS' if ok else 'MISS'}] {label:45s} {value}")
         default["targets"] = [{"target": t, "pass": ok, "value": v} for t, ok, v in check_targets(default)]
     a.out.parent.mkdir(parents=True, exist_ok=True)
-    a.out.write_text(json.dumps({"duration_s": a.duration, "rows": rows}, indent=2, default=str) + "\n")
+    a.out.write_text(json.dumps({"duration_s": a.duration, "floor": floor, "ratios": ratios, "rows": rows},
+                                indent=2, default=str) + "\n")
     print(f"\nwritten {a.out}")
     if any("error" in r for r in rows):
         return 1

@@ -17,9 +17,11 @@ apply (>= 99.9 % on time, p99 period jitter <= 0.2 ms, <= 1.2 cores).
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import resource
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -36,6 +38,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--duration", type=float, default=10.0, help="measured run time [s]")
     ap.add_argument("--executor", choices=("events", "single"), default="events")
+    ap.add_argument("--json", type=Path, default=None, help="also write the worst timer's numbers here (bench_graph)")
     args = ap.parse_args()
     os.environ.setdefault("ROS_DOMAIN_ID", str(os.getpid() % 100 + 1))
 
@@ -147,6 +150,10 @@ def main() -> int:
         print(f"{name:20s} {per.size / per.sum():8.1f} {1e3 * np.median(per):7.3f} {1e3 * p99:7.3f} "
               f"{1e3 * per.max():7.2f} {100 * late:7.3f}")
     print(f"process CPU: {cores:.2f} cores")
+    if args.json is not None:
+        rates = [len(b) / max(1e-9, b[-1] - b[0]) for b in ticks.values() if len(b) > 2]
+        args.json.write_text(json.dumps({"late_fraction": worst_late, "p99_jitter_ms": 1e3 * worst_jit,
+                                         "rate_hz_min": min(rates) if rates else None, "cpu_cores": cores}))
     for label, ok, val in (("ticks on time >= 99.9 % (worst timer)", 1 - worst_late >= 0.999, f"{100 * (1 - worst_late):.3f} %"),
                            ("p99 period jitter <= 0.2 ms", worst_jit <= 0.2e-3, f"{1e3 * worst_jit:.3f} ms"),
                            ("<= 1.2 cores", cores <= 1.2, f"{cores:.2f} cores")):
