@@ -1,14 +1,44 @@
-"""Client for the standard ROS 2 parameter services of any node.
+"""Client for the standard ROS 2 parameter services of any node (rclpy or rclcpp).
 
-Talks to ``<node>/list_parameters``, ``get_parameters``, ``set_parameters``,
-``set_parameters_atomically``, ``describe_parameters`` and
-``get_parameter_types`` (``rcl_interfaces/srv``), so it works against every
-ROS 2 node (rclpy or rclcpp), not only ours.  Every wait is bounded.
+What comes from rclpy 7.1 (Jazzy):
+
+* every service call: :class:`rclpy.parameter_client.AsyncParameterClient`
+  (list, get, get types, describe, set, set atomically, delete) and its
+  ``/parameter_events`` subscription (:meth:`ParameterClient.on_parameter_event`);
+  ``ParameterClient.async_client`` is that object, for callers that want futures;
+* ``services_are_ready()`` (all six services of the node are matched);
+* ``rclpy.parameter.parameter_value_to_python`` behind :func:`value_to_python`.
+
+What is hand-written here, and why (what rclpy lacks or does differently):
+
+* bounded waits.  ``AsyncParameterClient`` returns futures and its
+  ``wait_for_services`` sleeps in 0.25 s steps without checking the context;
+  :class:`ParameterClient` polls readiness every 20 ms, spins (or waits on)
+  each future up to ``timeout`` and cancels it on expiry, so every call is
+  bounded and a shut-down context ends a wait at once;
+* the lff errors (:class:`NodeNotFoundError`, :class:`ParameterNotFoundError`,
+  :class:`ServiceTimeoutError`, ...) with the messages users see, and finding
+  which names are undeclared when a batch answer is short (rclpy's
+  ``get_parameters`` just answers fewer values);
+* values from text and files with the declared type: :func:`value_from_text`
+  (rclpy's ``get_parameter_value`` makes ``[1, 2.5]`` a string and raises on
+  ``a: b: c``), :func:`coerce_value` (``3`` for a double parameter, ``12`` for a
+  string one; rclpy sends the guessed type and the node rejects it);
+* parameter files: :func:`parameters_from_file_dict` matches node keys with
+  ``*``/``**`` wildcards (``/**``, ``/**/name``, ``/lff/*``) and merges nested
+  groups; ``AsyncParameterClient.load_parameter_file`` knows only ``/**``,
+  loads every node's entry, merges nested groups shallowly (a node's
+  ``gain: {k_p}`` drops the wildcard's ``gain.k_d``) and re-parses each value
+  from ``str()`` (the string ``'1.0'`` becomes a double).  :meth:`ParameterClient.load`
+  also skips read-only parameters that are unchanged, so a dump loads back;
+* :class:`ParamSession`: a private ``Context``, hidden node and executor, so a
+  CLI or a worker thread never shares the control loop's executor.
 
 Two ways to use it:
 
 * :class:`ParamSession` owns a private :class:`rclpy.context.Context`, a
-  short-lived hidden node and an executor (what ``lff-param`` uses)::
+  short-lived hidden node and an executor (what ``lff-param`` and the
+  recorder's snapshot thread use)::
 
       with ParamSession(ros_args=[], timeout=5.0) as session:
           client = session.client("/lff/master_controller")
@@ -17,9 +47,20 @@ Two ways to use it:
 * :class:`ParameterClient` on a node you already have.  Pass the executor
   that spins it from this thread, or none if another thread spins it.
 
+For a console (sliders from descriptors, live values from events), open a
+session in the console's own worker thread and make every call from there::
+
+      with ParamSession(timeout=2.0) as session:
+          client = session.client("/lff/master_controller")
+          infos = client.describe_all()       # name -> ParameterInfo(descriptor, value)
+          client.on_parameter_event(on_event) # runs in this thread
+          while running:
+              outcomes, _ = client.set_from_text({"gain.k": "3"})  # node's reason on rejection
+              session.spin_once(0.05)         # deliver parameter events
+
 Value helpers (:func:`value_from_text`, :func:`coerce_value`, ...) and the
 parameter-file helpers (:func:`nest_parameters`, :func:`parameters_from_file_dict`)
-need only ``rcl_interfaces`` messages, no running node.
+need no running node.
 """
 
 from __future__ import annotations
@@ -42,14 +83,6 @@ from rcl_interfaces.msg import (
     ParameterValue,
     SetParametersResult,
 )
-from rcl_interfaces.srv import (
-    DescribeParameters,
-    GetParameters,
-    GetParameterTypes,
-    ListParameters,
-    SetParameters,
-    SetParametersAtomically,
-)
 
 __all__ = [
     "DEFAULT_TIMEOUT",
@@ -60,6 +93,7 @@ __all__ = [
     "ServiceTimeoutError",
     "ParamFileError",
     "SetOutcome",
+    "ParameterInfo",
     "raise_for_outcomes",
     "ParameterClient",
     "ParamSession",
@@ -175,18 +209,20 @@ def type_name(param_type: int) -> str:
 
 
 def value_to_python(value: ParameterValue) -> Any:
-    """Python value of a ``ParameterValue`` (lists for arrays, None for NOT_SET)."""
-    if value.type == ParameterType.PARAMETER_NOT_SET:
-        return None
-    field = _FIELDS.get(value.type)
-    if field is None:
-        raise ParamClientError(f"unexpected parameter type {value.type}")
-    raw = getattr(value, field)
+    """Python value of a ``ParameterValue`` (lists for arrays, ints for bytes, None for NOT_SET).
+
+    rclpy's ``parameter_value_to_python``, except that a byte array comes back as
+    ints (rclpy gives ``bytes`` objects, which YAML dumps as binary).
+    """
+    from rclpy.parameter import parameter_value_to_python
+
+    try:
+        out = parameter_value_to_python(value)
+    except RuntimeError as exc:
+        raise ParamClientError(str(exc)) from None
     if value.type == ParameterType.PARAMETER_BYTE_ARRAY:
-        return [b if isinstance(b, int) else ord(b) for b in raw]
-    if value.type in _ARRAY_TYPES:
-        return list(raw)
-    return raw
+        return [b if isinstance(b, int) else ord(b) for b in out]
+    return out
 
 
 def _make(param_type: int, payload: Any) -> ParameterValue:
@@ -445,6 +481,20 @@ class SetOutcome:
     skipped: bool = False
 
 
+@dataclass(frozen=True)
+class ParameterInfo:
+    """One parameter as :meth:`ParameterClient.describe_all` reports it."""
+
+    name: str
+    descriptor: ParameterDescriptor
+    value: ParameterValue
+
+    @property
+    def python_value(self) -> Any:
+        """The value as Python (None if not set)."""
+        return value_to_python(self.value)
+
+
 def raise_for_outcomes(outcomes: Iterable[SetOutcome]) -> None:
     """Raise :class:`ParameterRejectedError` for the first failed outcome, if any."""
     for outcome in outcomes:
@@ -453,7 +503,11 @@ def raise_for_outcomes(outcomes: Iterable[SetOutcome]) -> None:
 
 
 class ParameterClient:
-    """Calls the parameter services of one target node through ``node``.
+    """Parameter services of one target node, called through ``node``.
+
+    The service calls are :class:`rclpy.parameter_client.AsyncParameterClient`'s
+    (``self.async_client``, futures); this class bounds every wait, turns
+    answers into the lff errors and results, and adds the per-name fallback.
 
     ``executor``: an executor this thread may spin ``node`` with.  If None and
     ``node`` has no executor yet, a private ``SingleThreadedExecutor`` is made;
@@ -468,6 +522,8 @@ class ParameterClient:
         timeout: float = DEFAULT_TIMEOUT,
         executor: Any = None,
     ) -> None:
+        from rclpy.parameter_client import AsyncParameterClient
+
         if timeout <= 0:
             raise ValueError("timeout must be > 0")
         self._node = node
@@ -481,19 +537,27 @@ class ParameterClient:
             executor.add_node(node)
             self._own_executor = executor
         self._executor = executor
-        self._clients: Dict[str, Any] = {}
-        self._ready: set[str] = set()
+        self.async_client = AsyncParameterClient(node, self.node_name)
+        self._ready = False
+        self._subscriptions: List[Any] = []
 
     # -- plumbing -------------------------------------------------------------
 
     def close(self) -> None:
-        """Destroy the service clients (and the private executor, if any)."""
-        for client in self._clients.values():
+        """Destroy the service clients, event subscriptions and the private executor, if any."""
+        from rclpy.client import Client
+
+        # AsyncParameterClient has no destroy(): destroy the rclpy Clients it holds
+        owned = [c for c in vars(self.async_client).values() if isinstance(c, Client)]
+        for entity in owned + self._subscriptions:
             try:
-                self._node.destroy_client(client)
+                if isinstance(entity, Client):
+                    self._node.destroy_client(entity)
+                else:
+                    self._node.destroy_subscription(entity)
             except Exception:  # noqa: BLE001 - best effort during teardown
                 pass
-        self._clients.clear()
+        self._subscriptions.clear()
         if self._own_executor is not None:
             try:
                 self._own_executor.remove_node(self._node)
@@ -508,23 +572,17 @@ class ParameterClient:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def _client(self, srv_type: Any, suffix: str) -> Any:
-        client = self._clients.get(suffix)
-        if client is None:
-            from rclpy.qos import qos_profile_services_default
+    def wait_for_node(self) -> None:
+        """Raise :class:`NodeNotFoundError` unless the node's services appear in time.
 
-            client = self._node.create_client(
-                srv_type, f"{self.node_name}/{suffix}", qos_profile=qos_profile_services_default
-            )
-            self._clients[suffix] = client
-        return client
-
-    def _wait_ready(self, client: Any, suffix: str) -> None:
-        if suffix in self._ready:
+        Polls ``AsyncParameterClient.services_are_ready()`` every 20 ms (its own
+        ``wait_for_services`` sleeps in 0.25 s steps and ignores a shut-down context).
+        """
+        if self._ready:
             return
         deadline = time.monotonic() + self.timeout
         context = self._node.context
-        while not client.service_is_ready():
+        while not self.async_client.services_are_ready():
             if not context.ok():
                 raise ParamClientError("ROS context was shut down")
             if time.monotonic() >= deadline:
@@ -533,12 +591,12 @@ class ParameterClient:
                 self._executor.spin_once(timeout_sec=_POLL_S)
             else:
                 time.sleep(_POLL_S)
-        self._ready.add(suffix)
+        self._ready = True
 
-    def _call(self, srv_type: Any, suffix: str, request: Any) -> Any:
-        client = self._client(srv_type, suffix)
-        self._wait_ready(client, suffix)
-        future = client.call_async(request)
+    def _call(self, service: str, start: Callable[[], Any]) -> Any:
+        """Wait for the services, start one AsyncParameterClient call, wait (bounded) for its answer."""
+        self.wait_for_node()
+        future = start()
         if self._executor is not None:
             self._executor.spin_until_future_complete(future, timeout_sec=self.timeout)
         else:
@@ -546,28 +604,24 @@ class ParameterClient:
             future.add_done_callback(lambda _f: done.set())
             done.wait(self.timeout)
         if not future.done():
-            client.remove_pending_request(future)
-            future.cancel()
+            future.cancel()  # rclpy drops the pending request of a cancelled future
             if not self._node.context.ok():
                 raise ParamClientError("ROS context was shut down")
             raise ServiceTimeoutError(
-                f"{self.node_name}/{suffix} did not answer within {self.timeout:.1f} s"
+                f"{self.node_name}/{service} did not answer within {self.timeout:.1f} s"
             )
         exc = future.exception()
         if exc is not None:
-            raise ParamClientError(f"{self.node_name}/{suffix} failed: {exc}") from exc
+            raise ParamClientError(f"{self.node_name}/{service} failed: {exc}") from exc
         return future.result()
-
-    def wait_for_node(self) -> None:
-        """Raise :class:`NodeNotFoundError` unless the node's services appear in time."""
-        self._wait_ready(self._client(ListParameters, "list_parameters"), "list_parameters")
 
     # -- services -------------------------------------------------------------
 
     def list_parameters(self, prefixes: Iterable[str] = (), depth: int = 0) -> List[str]:
         """Sorted parameter names (``depth`` 0 = recursive)."""
-        req = ListParameters.Request(prefixes=list(prefixes), depth=depth)
-        res = self._call(ListParameters, "list_parameters", req)
+        res = self._call(
+            "list_parameters", lambda: self.async_client.list_parameters(list(prefixes), depth)
+        )
         return sorted(res.result.names)
 
     def _per_name(
@@ -589,14 +643,15 @@ class ParameterClient:
             absent = list(names)
         raise ParameterNotFoundError(self.node_name, absent)
 
+    def _get_raw(self, names: List[str]) -> List[ParameterValue]:
+        return list(self._call("get_parameters", lambda: self.async_client.get_parameters(names)).values)
+
     def get_values(self, names: Sequence[str]) -> Dict[str, ParameterValue]:
         """Values by name; :class:`ParameterNotFoundError` if any is undeclared or not set."""
         names = list(names)
-
-        def fetch(n: List[str]) -> List[ParameterValue]:
-            return list(self._call(GetParameters, "get_parameters", GetParameters.Request(names=n)).values)
-
-        values = self._per_name(names, fetch, lambda v: v.type == ParameterType.PARAMETER_NOT_SET)
+        values = self._per_name(
+            names, self._get_raw, lambda v: v.type == ParameterType.PARAMETER_NOT_SET
+        )
         return dict(zip(names, values))
 
     def get_value(self, name: str) -> ParameterValue:
@@ -608,8 +663,9 @@ class ParameterClient:
         names = list(names)
 
         def fetch(n: List[str]) -> List[int]:
-            res = self._call(GetParameterTypes, "get_parameter_types", GetParameterTypes.Request(names=n))
-            return list(res.types)
+            return list(
+                self._call("get_parameter_types", lambda: self.async_client.get_parameter_types(n)).types
+            )
 
         types = self._per_name(names, fetch, lambda t: t == ParameterType.PARAMETER_NOT_SET)
         return dict(zip(names, types))
@@ -619,37 +675,63 @@ class ParameterClient:
         names = list(names)
 
         def fetch(n: List[str]) -> List[ParameterDescriptor]:
-            res = self._call(
-                DescribeParameters, "describe_parameters", DescribeParameters.Request(names=n)
+            return list(
+                self._call(
+                    "describe_parameters", lambda: self.async_client.describe_parameters(n)
+                ).descriptors
             )
-            return list(res.descriptors)
 
         descs = self._per_name(
             names, fetch, lambda d: d.type == ParameterType.PARAMETER_NOT_SET and not d.name
         )
         return dict(zip(names, descs))
 
-    def set_parameters(self, params: Sequence[ParameterMsg]) -> List[SetOutcome]:
-        """One ``set_parameters`` call; one outcome per parameter (node's reasons)."""
-        params = list(params)
-        res = self._call(SetParameters, "set_parameters", SetParameters.Request(parameters=params))
-        results: List[SetParametersResult] = list(res.results)
+    def _outcomes(self, params: List[ParameterMsg], results: List[SetParametersResult]) -> List[SetOutcome]:
         if len(results) != len(params):
             raise ParamClientError(
                 f"{self.node_name}/set_parameters answered {len(results)} results for {len(params)} parameters"
             )
         return [SetOutcome(p.name, bool(r.successful), r.reason) for p, r in zip(params, results)]
 
+    def set_parameters(self, params: Sequence[ParameterMsg]) -> List[SetOutcome]:
+        """One ``set_parameters`` call; one outcome per parameter (node's reasons)."""
+        params = list(params)
+        res = self._call("set_parameters", lambda: self.async_client.set_parameters(params))
+        return self._outcomes(params, list(res.results))
+
     def set_parameters_atomically(self, params: Sequence[ParameterMsg]) -> SetOutcome:
         """One ``set_parameters_atomically`` call: all or nothing."""
         params = list(params)
         res = self._call(
-            SetParametersAtomically,
-            "set_parameters_atomically",
-            SetParametersAtomically.Request(parameters=params),
+            "set_parameters_atomically", lambda: self.async_client.set_parameters_atomically(params)
         )
         names = ", ".join(p.name for p in params)
         return SetOutcome(names, bool(res.result.successful), res.result.reason)
+
+    def delete_parameters(self, names: Sequence[str]) -> List[SetOutcome]:
+        """Undeclare parameters (only dynamically typed ones can be); one outcome per name."""
+        names = list(names)
+        res = self._call("set_parameters", lambda: self.async_client.delete_parameters(names))
+        return self._outcomes([ParameterMsg(name=n) for n in names], list(res.results))
+
+    def on_parameter_event(self, callback: Callable[[Any], None], *, all_nodes: bool = False) -> Any:
+        """Subscribe to ``/parameter_events`` (``rcl_interfaces/msg/ParameterEvent``).
+
+        ``callback(event)`` gets only this node's events unless ``all_nodes``.  It
+        runs in the thread that spins the executor (for a :class:`ParamSession`:
+        during its calls and :meth:`ParamSession.spin_once`).  The subscription is
+        destroyed by :meth:`close`.
+        """
+        if all_nodes:
+            handler = callback
+        else:
+            def handler(event: Any) -> None:
+                if event.node == self.node_name:
+                    callback(event)
+
+        sub = self.async_client.on_parameter_event(handler)
+        self._subscriptions.append(sub)
+        return sub
 
     # -- high level -----------------------------------------------------------
 
@@ -702,11 +784,40 @@ class ParameterClient:
             return dump_document(self.node_name, {})
         # one batch call: declared-but-unset parameters come back NOT_SET and are left out, like
         # `ros2 param dump` does (get_values would treat them as missing)
-        res = self._call(GetParameters, "get_parameters", GetParameters.Request(names=names))
-        if len(res.values) != len(names):  # a parameter was undeclared meanwhile: per-name path
+        raw = self._get_raw(names)
+        if len(raw) != len(names):  # a parameter was undeclared meanwhile: per-name path
             return dump_document(self.node_name, self.get_values(names))
-        values = {n: v for n, v in zip(names, res.values) if v.type != ParameterType.PARAMETER_NOT_SET}
+        values = {n: v for n, v in zip(names, raw) if v.type != ParameterType.PARAMETER_NOT_SET}
         return dump_document(self.node_name, values)
+
+    def describe_all(self, prefixes: Iterable[str] = ()) -> Dict[str, "ParameterInfo"]:
+        """Every parameter (under ``prefixes``) with its descriptor and current value.
+
+        What a console needs to build its widgets: ranges, read_only, type and
+        value of each name, in three calls (list, describe, get).  A declared but
+        unset parameter has a ``PARAMETER_NOT_SET`` value.  Names undeclared
+        between the calls are left out.
+        """
+        names = self.list_parameters(prefixes)
+        if not names:
+            return {}
+        descs = self._call("describe_parameters", lambda: self.async_client.describe_parameters(names))
+        values = self._get_raw(names)
+        if len(descs.descriptors) != len(names) or len(values) != len(names):
+            descs_by = self._declared_descriptors(names)
+            names = [n for n in names if n in descs_by]
+            got = {n: v for n, v in zip(names, self._get_raw(names))}
+            return {n: ParameterInfo(n, descs_by[n], got.get(n, ParameterValue())) for n in names}
+        return {
+            n: ParameterInfo(n, d, v) for n, d, v in zip(names, descs.descriptors, values)
+        }
+
+    def _declared_descriptors(self, names: Sequence[str]) -> Dict[str, ParameterDescriptor]:
+        try:
+            return self.describe(names)
+        except ParameterNotFoundError as exc:
+            rest = [n for n in names if n not in exc.names]
+            return self.describe(rest) if rest else {}
 
     def load(
         self,
@@ -770,6 +881,9 @@ class ParamSession:
     ``ros_args`` are the arguments after ``--ros-args`` (with or without that
     flag); they go to ``rclpy.init``, as does ``domain_id`` (None: from
     ``ROS_DOMAIN_ID``).  Everything is shut down on exit.
+
+    A session belongs to one thread: its calls spin its executor, and event
+    callbacks run in whichever of its calls (or :meth:`spin_once`) is spinning.
     """
 
     def __init__(
@@ -830,6 +944,12 @@ class ParamSession:
         client = ParameterClient(self.node, target, timeout=self.timeout, executor=self.executor)
         self._clients.append(client)
         return client
+
+    def spin_once(self, timeout_sec: float = 0.0) -> None:
+        """Run pending callbacks (parameter events) for up to ``timeout_sec``; call from the session's thread."""
+        if self.executor is None:
+            raise ParamClientError("session is not open")
+        self.executor.spin_once(timeout_sec=timeout_sec)
 
     def close(self) -> None:
         """Destroy clients, node and executor; shut the context down."""
