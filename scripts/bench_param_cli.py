@@ -6,7 +6,8 @@ Starts ``test/param_target_node.py`` on its own ROS_DOMAIN_ID, then runs
 ``python -m lff_bringup.params.cli`` (a fresh process each time, as a user
 would) ``--runs`` times per verb for every ``--src`` tree (PYTHONPATH),
 interleaved so that all trees see the same machine load.  Prints the
-median, min and max wall time per verb and tree, in seconds.
+median, min and max wall time per verb and tree, in seconds, and the median
+of the runs without a late discovery (see ``SLOW_S``).
 """
 
 from __future__ import annotations
@@ -20,6 +21,9 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+SLOW_S = 1.5
+"""A run over this took a late DDS discovery (the wait for the services is bimodal here:
+~0.01-0.05 s or ~2-2.6 s, before and after the AsyncParameterClient swap alike)."""
 
 
 def main() -> int:
@@ -62,8 +66,10 @@ def main() -> int:
                         return 1
                     times[(src, verb)].append(dt)
         for (src, verb), ts in times.items():
+            fast = [t for t in ts if t < SLOW_S]
+            fast_med = f"{statistics.median(fast):.3f}" if fast else "-"
             print(f"{verb:5s} median {statistics.median(ts):.3f} s  min {min(ts):.3f}  max {max(ts):.3f}"
-                  f"  (n={len(ts)})  {src}")
+                  f"  fast-run median {fast_med}  slow runs {len(ts) - len(fast)}/{len(ts)}  {src}")
     finally:
         target.terminate()
         target.wait(timeout=10)

@@ -439,3 +439,54 @@ def test_library_timeouts(target_process: Tuple[str, "subprocess.Popen[str]"]) -
         with pytest.raises(NodeNotFoundError, match="not found"):
             other.list_parameters()
         assert time.monotonic() - start < 3.0
+
+
+@pytest.mark.ros
+def test_console_api_describe_all_set_reason_and_events(target: str) -> None:
+    """What the coming console needs, from a worker thread with its own session and executor."""
+    result: Dict[str, object] = {}
+
+    def worker() -> None:
+        with ParamSession(timeout=10.0, domain_id=int(_domain_id())) as session:
+            client = session.client(target)
+            infos = client.describe_all()
+            result["k_p_range"] = [
+                (r.from_value, r.to_value) for r in infos["gain.k_p"].descriptor.floating_point_range
+            ]
+            result["k_p"] = infos["gain.k_p"].python_value
+            result["frame_id_read_only"] = infos["frame_id"].descriptor.read_only
+            result["rate_range"] = [(r.from_value, r.to_value) for r in infos["rate_hz"].descriptor.integer_range]
+            events: List[object] = []
+            sub = client.on_parameter_event(events.append)
+            deadline = time.monotonic() + 10.0
+            while sub.get_publisher_count() == 0 and time.monotonic() < deadline:  # matched (bounded)
+                session.spin_once(0.05)
+            rejected = client.set_from_text({"limits.f_min": "6"})[0][0]
+            result["rejected"] = (rejected.successful, rejected.reason)
+            assert client.set_from_text({"gain.k_p": "2"})[0][0].successful
+            deadline = time.monotonic() + 10.0
+            changed: List[Tuple[str, object]] = []
+            while time.monotonic() < deadline and not changed:
+                session.spin_once(0.05)
+                changed = [
+                    (p.name, value_to_python(p.value))
+                    for e in events
+                    for p in e.changed_parameters  # type: ignore[attr-defined]
+                    if p.name == "gain.k_p"
+                ]
+            result["changed"] = changed
+            result["event_nodes"] = {e.node for e in events}  # type: ignore[attr-defined]
+
+    thread = threading.Thread(target=worker)
+    thread.start()
+    thread.join(60.0)
+    assert not thread.is_alive()
+    assert result["k_p_range"] == [(0.0, 10.0)]
+    assert result["k_p"] == 1.4
+    assert result["frame_id_read_only"] is True
+    assert result["rate_range"] == [(1, 2000)]
+    successful, reason = result["rejected"]  # type: ignore[misc]
+    assert not successful
+    assert "inconsistent limits: limits.f_min (6.0) must be < limits.f_max (5.0)" in reason
+    assert result["changed"] == [("gain.k_p", 2.0)]
+    assert result["event_nodes"] == {target}

@@ -6,14 +6,14 @@ What comes from rclpy 7.1 (Jazzy):
   (list, get, get types, describe, set, set atomically, delete) and its
   ``/parameter_events`` subscription (:meth:`ParameterClient.on_parameter_event`);
   ``ParameterClient.async_client`` is that object, for callers that want futures;
-* ``services_are_ready()`` (all six services of the node are matched);
 * ``rclpy.parameter.parameter_value_to_python`` behind :func:`value_to_python`.
 
 What is hand-written here, and why (what rclpy lacks or does differently):
 
 * bounded waits.  ``AsyncParameterClient`` returns futures and its
-  ``wait_for_services`` sleeps in 0.25 s steps without checking the context;
-  :class:`ParameterClient` polls readiness every 20 ms, spins (or waits on)
+  ``wait_for_services`` sleeps in 0.25 s steps without checking the context
+  and waits for all six services; :class:`ParameterClient` polls the
+  readiness of the one service a call needs every 20 ms, spins (or waits on)
   each future up to ``timeout`` and cancels it on expiry, so every call is
   bounded and a shut-down context ends a wait at once;
 * the lff errors (:class:`NodeNotFoundError`, :class:`ParameterNotFoundError`,
@@ -538,24 +538,23 @@ class ParameterClient:
             self._own_executor = executor
         self._executor = executor
         self.async_client = AsyncParameterClient(node, self.node_name)
-        self._ready = False
+        self._ready: set[str] = set()
         self._subscriptions: List[Any] = []
 
     # -- plumbing -------------------------------------------------------------
 
     def close(self) -> None:
         """Destroy the service clients, event subscriptions and the private executor, if any."""
-        from rclpy.client import Client
-
         # AsyncParameterClient has no destroy(): destroy the rclpy Clients it holds
-        owned = [c for c in vars(self.async_client).values() if isinstance(c, Client)]
-        for entity in owned + self._subscriptions:
+        for client in self._service_clients().values():
             try:
-                if isinstance(entity, Client):
-                    self._node.destroy_client(entity)
-                else:
-                    self._node.destroy_subscription(entity)
+                self._node.destroy_client(client)
             except Exception:  # noqa: BLE001 - best effort during teardown
+                pass
+        for sub in self._subscriptions:
+            try:
+                self._node.destroy_subscription(sub)
+            except Exception:  # noqa: BLE001
                 pass
         self._subscriptions.clear()
         if self._own_executor is not None:
@@ -572,17 +571,31 @@ class ParameterClient:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def wait_for_node(self) -> None:
-        """Raise :class:`NodeNotFoundError` unless the node's services appear in time.
+    def _service_clients(self) -> Dict[str, Any]:
+        """AsyncParameterClient's rclpy Clients by service name (``get_parameters``, ...)."""
+        from rclpy.client import Client
 
-        Polls ``AsyncParameterClient.services_are_ready()`` every 20 ms (its own
-        ``wait_for_services`` sleeps in 0.25 s steps and ignores a shut-down context).
+        return {
+            c.srv_name.rsplit("/", 1)[-1]: c
+            for c in vars(self.async_client).values()
+            if isinstance(c, Client)
+        }
+
+    def wait_for_node(self, service: str = "list_parameters") -> None:
+        """Raise :class:`NodeNotFoundError` unless the node's ``service`` appears in time.
+
+        Polls that one service's readiness every 20 ms.  rclpy's
+        ``wait_for_services`` sleeps in 0.25 s steps, ignores a shut-down context
+        and waits for all six services, and each extra one is one more chance of
+        a late DDS discovery (see docs/param_cli.md).
         """
-        if self._ready:
+        if service in self._ready:
             return
+        client = self._service_clients().get(service)
+        is_ready = client.service_is_ready if client is not None else self.async_client.services_are_ready
         deadline = time.monotonic() + self.timeout
         context = self._node.context
-        while not self.async_client.services_are_ready():
+        while not is_ready():
             if not context.ok():
                 raise ParamClientError("ROS context was shut down")
             if time.monotonic() >= deadline:
@@ -591,11 +604,11 @@ class ParameterClient:
                 self._executor.spin_once(timeout_sec=_POLL_S)
             else:
                 time.sleep(_POLL_S)
-        self._ready = True
+        self._ready.add(service)
 
     def _call(self, service: str, start: Callable[[], Any]) -> Any:
         """Wait for the services, start one AsyncParameterClient call, wait (bounded) for its answer."""
-        self.wait_for_node()
+        self.wait_for_node(service)
         future = start()
         if self._executor is not None:
             self._executor.spin_until_future_complete(future, timeout_sec=self.timeout)
