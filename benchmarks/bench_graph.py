@@ -49,6 +49,7 @@ LAYOUTS = {
     "compose+record": ["--compose", "--executor", "events", "--record", "{record}"],
     "compose+dds-record": ["--compose", "--executor", "events", "--record", "{record}", "--recorder", "process"],
     "main-job": ["--record", "{record}"],  # what `make run` runs (its --duration aside), recorder and metrics included
+    "main-job+rt": ["--record", "{record}", "--rt-priority", "50"],
     "isolate": ["--isolate", "--executor", "events"],
     "split": ["--split", "--executor", "events"],
     "single": ["--compose", "--executor", "single"],
@@ -298,8 +299,8 @@ def ratio_report(rows: list[dict[str, Any]], floor: dict[str, Any]) -> list[dict
     def add(what: str, value: Any, target: str, ok: bool | None) -> None:
         out.append({"target": what, "value": value, "limit": target, "pass": ok})
 
-    base = by.get("compose")
-    for name, limit in (("compose", 1.3), ("main-job", 1.5), ("compose+dds-record", None)):
+    for name, limit in (("compose", 1.3), ("main-job", 1.5), ("compose+rt", 1.3), ("main-job+rt", 1.5),
+                        ("compose+dds-record", None)):
         r = by.get(name)
         if r is None:
             continue
@@ -310,15 +311,16 @@ def ratio_report(rows: list[dict[str, Any]], floor: dict[str, Any]) -> list[dict
             rate = _worst(r, "rate_hz", min)
             gap = _worst(r, "period_ms_max")
             add(f"{name}: slowest node rate [Hz]", None if rate is None else round(rate, 1), ">= 995",
-                None if rate is None else rate >= 995.0 if name == "main-job" else None)
+                None if rate is None else rate >= 995.0 if name.startswith("main-job") else None)
             add(f"{name}: longest tick gap [ms]", None if gap is None else round(gap, 1), "<= 20",
-                None if gap is None else gap <= 20.0 if name == "main-job" else None)
+                None if gap is None else gap <= 20.0 if name.startswith("main-job") else None)
+            base = by.get("compose+rt" if name.endswith("+rt") else "compose")  # the same run unrecorded
             if base is not None and r.get("cpu_cores") is not None and base.get("cpu_cores") is not None:
                 extra = float(r["cpu_cores"]) - float(base["cpu_cores"])
                 add(f"{name}: control process CPU over unrecorded [cores]", round(extra, 3), "<= 0.1",
-                    extra <= 0.1 if name == "main-job" else None)
-        if name == "main-job":
-            add("main-job: messages published but not in the bag", r.get("bag_lost"), "0",
+                    extra <= 0.1 if name.startswith("main-job") else None)
+        if name.startswith("main-job"):
+            add(f"{name}: messages published but not in the bag", r.get("bag_lost"), "0",
                 r.get("bag_lost") == 0 if r.get("bag_lost") is not None else False)
     return out
 
