@@ -4,9 +4,9 @@ ticks later than 1.5 ms, CPU % of one core; end to end F/T sample -> force comma
 error, lost messages; checked against the targets of issue 3 for the default layout.
 
 Run: ``make bench`` (all benchmarks) or ``.venv/bin/python benchmarks/bench_graph.py [--duration 15]
-[--layouts compose,compose+record,compose+dds-record,main-job,isolate,split,single,compose+rt,split+rt]
-[--no-probe] [--no-floor]``. Issue 15's check: ``--no-probe --layouts compose,main-job,compose+dds-record``
-prints the late fractions as ratios to the rclpy floor measured first in the same run. Results also go to results/bench/bench_graph.json.
+[--layouts compose,compose-nort,compose+record,compose+dds-record,main-job,main-job-nort,isolate,split,single,
+compose+rt,split+rt]`` [--no-probe] [--no-floor]``. Issue 15's check: ``--no-probe --layouts
+compose,main-job,main-job-norecord,compose-nort,main-job-nort,compose+dds-record`` prints the late fractions as ratios to the rclpy floor measured first in the same run. Results also go to results/bench/bench_graph.json.
 
 How each number is measured (docs/bringup.md, "Benchmark"):
 - tick periods, late fraction, rate: each node's own ``stats()`` (perf_counter at the start of every tick),
@@ -44,12 +44,16 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 
+# lff-bringup's default --rt-priority is auto: SCHED_FIFO 50 for the control threads where permitted (root
+# here), else normal scheduling; the "-nort" layouts force normal scheduling for comparison.
 LAYOUTS = {
     "compose": ["--compose", "--executor", "events"],
+    "compose-nort": ["--compose", "--executor", "events", "--rt-priority", "0"],
     "compose+record": ["--compose", "--executor", "events", "--record", "{record}"],
     "compose+dds-record": ["--compose", "--executor", "events", "--record", "{record}", "--recorder", "process"],
     "main-job": ["--record", "{record}"],  # what `make run` runs (its --duration aside), recorder and metrics included
-    "main-job+rt": ["--record", "{record}", "--rt-priority", "50"],
+    "main-job-nort": ["--record", "{record}", "--rt-priority", "0"],
+    "main-job-norecord": [],  # the main job without --record: what recording adds is measured against this
     "isolate": ["--isolate", "--executor", "events"],
     "split": ["--split", "--executor", "events"],
     "single": ["--compose", "--executor", "single"],
@@ -193,17 +197,18 @@ def run_layout(name: str, duration: float, domain: int, tmp: Path, use_probe: bo
     summary = tmp / f"{name}.summary.json"
     record = tmp / f"{name}.bag"
     args = [a.replace("{record}", str(record)) for a in LAYOUTS[name]]
-    metrics = [] if name == "main-job" else ["--no-metrics"]  # make run collects the metrics traces
+    metrics = [] if name.startswith("main-job") else ["--no-metrics"]  # make run collects the metrics traces
     cmd = [sys.executable, "-m", "lff_bringup.bringup", "--duration", str(duration), *metrics, "--quiet",
            "--summary", str(summary), *args]
     env = dict(os.environ)
     env["ROS_DOMAIN_ID"] = str(domain)
     log = tmp / f"{name}.log"
-    rt = "--rt-priority" in args
+    prio = int(args[args.index("--rt-priority") + 1]) if "--rt-priority" in args else (50 if _fifo_permitted() else 0)
+    rt = prio > 0
     if rt and use_probe:
         # the probe must not be the starved one: same policy as the graph, one step lower, for the probe's
         # DDS threads (created now) and its callbacks (this thread) during this layout
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(args[args.index("--rt-priority") + 1]) - 1))
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio - 1))
     try:
         probe = Probe(domain) if use_probe else None
     except Exception:
@@ -288,6 +293,16 @@ def _worst(row: dict[str, Any], key: str, fn: Any = max) -> float | None:
     return fn(xs) if xs else None
 
 
+def _fifo_permitted() -> bool:
+    """Whether lff-bringup's ``--rt-priority auto`` will choose SCHED_FIFO here."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    except OSError:
+        return False
+    return True
+
+
 def ratio_report(rows: list[dict[str, Any]], floor: dict[str, Any]) -> list[dict[str, Any]]:
     """Issue 15's targets, as ratios to the floor measured in this run: recorded main job late <= 1.5x the
     floor, rate >= 995 Hz, no gap > 20 ms, 0 messages lost in the bag; the default layout unrecorded late
@@ -299,26 +314,31 @@ def ratio_report(rows: list[dict[str, Any]], floor: dict[str, Any]) -> list[dict
     def add(what: str, value: Any, target: str, ok: bool | None) -> None:
         out.append({"target": what, "value": value, "limit": target, "pass": ok})
 
-    for name, limit in (("compose", 1.3), ("main-job", 1.5), ("compose+rt", 1.3), ("main-job+rt", 1.5),
+    # judged: the defaults a user gets (scheduling auto); the -nort rows and the DDS recorder are comparisons
+    for name, limit in (("compose", 1.3), ("main-job", 1.5), ("compose-nort", 1.3), ("main-job-nort", 1.5),
                         ("compose+dds-record", None)):
         r = by.get(name)
         if r is None:
             continue
+        judged = name in ("compose", "main-job")
+        recorded = name != "compose" and name != "compose-nort"
         late = _worst(r, "late_fraction") or 0.0
-        add(f"{name}: worst-node late / floor", round(late / fl, 2), f"<= {limit}" if limit else "(comparison)",
-            (late / fl <= limit) if limit else None)
-        if name != "compose":
+        add(f"{name}: worst-node late / floor", round(late / fl, 2), f"<= {limit}" if judged else "(comparison)",
+            (late / fl <= limit) if judged else None)
+        if recorded:
             rate = _worst(r, "rate_hz", min)
             gap = _worst(r, "period_ms_max")
             add(f"{name}: slowest node rate [Hz]", None if rate is None else round(rate, 1), ">= 995",
-                None if rate is None else rate >= 995.0 if name.startswith("main-job") else None)
+                None if rate is None or not judged else rate >= 995.0)
             add(f"{name}: longest tick gap [ms]", None if gap is None else round(gap, 1), "<= 20",
-                None if gap is None else gap <= 20.0 if name.startswith("main-job") else None)
-            base = by.get("compose+rt" if name.endswith("+rt") else "compose")  # the same run unrecorded
+                None if gap is None or not judged else gap <= 20.0)
+            # the same job and scheduling, unrecorded (main-job-norecord collects the metrics traces as main-job does)
+            base = by.get("compose-nort") if name.endswith("-nort") else (
+                by.get("main-job-norecord") or by.get("compose") if name == "main-job" else by.get("compose"))
             if base is not None and r.get("cpu_cores") is not None and base.get("cpu_cores") is not None:
                 extra = float(r["cpu_cores"]) - float(base["cpu_cores"])
                 add(f"{name}: control process CPU over unrecorded [cores]", round(extra, 3), "<= 0.1",
-                    extra <= 0.1 if name.startswith("main-job") else None)
+                    extra <= 0.1 if judged else None)
         if name.startswith("main-job"):
             add(f"{name}: messages published but not in the bag", r.get("bag_lost"), "0",
                 r.get("bag_lost") == 0 if r.get("bag_lost") is not None else False)

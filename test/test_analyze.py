@@ -229,14 +229,18 @@ def test_bag_of_a_bringup_run_gives_its_summary_metrics(tmp_path) -> None:
 
 @pytest.mark.ros
 @pytest.mark.slow
-def test_compose_records_with_a_recorder_process_by_default(tmp_path) -> None:
-    """``lff-bringup --record`` (compose) runs the recorder as its own process (``lff-recorder``, the other
-    core): the bag is complete and well-formed and its metrics agree with the summary's (the recorder is
-    a RELIABLE reader of publishers with 1 s of history, so nothing should be lost on a quiet machine;
-    the tolerance allows a few samples)."""
+@pytest.mark.parametrize("recorder", ["tap", "process"])
+def test_compose_records_completely_with_the_tap_by_default(tmp_path, recorder: str) -> None:
+    """``lff-bringup --record`` (compose) records through the bag tap by default (``--recorder process``:
+    the DDS recorder process): the bag is complete and well-formed and its metrics agree with the
+    summary's (the DDS recorder is a RELIABLE reader of publishers with 1 s of history, the tap a ring that
+    counts what it drops, so nothing should be lost on a quiet machine; the tolerance allows a few samples)."""
     bag = tmp_path / "bringup_run"
-    summary = _recorded_bringup(bag, "--duration", "5")
-    assert summary["recorder"] == "process", summary.get("recorder")
+    extra = [] if recorder == "tap" else ["--recorder", "process"]
+    summary = _recorded_bringup(bag, "--duration", "5", *extra)
+    assert summary["recorder"] == recorder, summary.get("recorder")
+    if recorder == "tap":
+        assert summary["tap"]["dropped"] == 0 and summary["tap"]["published"] > 0, summary["tap"]
     assert check_bag(bag) == []
     metrics = A.run_metrics(A.load_run(bag))
     want = summary["metrics"]

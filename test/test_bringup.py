@@ -476,8 +476,23 @@ def test_hardware_refuses_wrong_frame_and_accepts_remapped_driver(run, tmp_path:
         ctx.try_shutdown()
 
 
+def _threads(pid: int) -> dict[int, tuple[str, int, int]]:
+    """tid -> (name, policy, priority) of every thread of ``pid``."""
+    out = {}
+    for t in os.listdir(f"/proc/{pid}/task"):
+        try:
+            name = Path(f"/proc/{pid}/task/{t}/comm").read_text().strip()
+            out[int(t)] = (name, os.sched_getscheduler(int(t)), os.sched_getparam(int(t)).sched_priority)
+        except OSError:
+            continue
+    return out
+
+
 @needs_nodes
-def test_rt_priority_reaches_every_node_process(run, tmp_path: Path) -> None:
+def test_rt_priority_reaches_only_the_control_threads(run, tmp_path: Path) -> None:
+    """``--rt-priority N``: SCHED_FIFO N for each node process's control thread (its main thread, which
+    spins the executor) and the executor threads it starts; the DDS threads, started before, stay
+    SCHED_OTHER, and so does the supervising bringup process."""
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
         os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
@@ -485,11 +500,44 @@ def test_rt_priority_reaches_every_node_process(run, tmp_path: Path) -> None:
         pytest.skip("SCHED_FIFO not permitted here (needs root or CAP_SYS_NICE)")
     b = run("--split", "--rt-priority", "10", "--duration", "30")
     assert b.wait_line("running", 60.0), b.stderr[-3000:]
-    pids = [_child_pid(b, "master_controller"), _child_pid(b, "slave")]
-    for pid in [b.proc.pid, *pids]:
-        assert os.sched_getscheduler(pid) == os.SCHED_FIFO, pid
-        assert os.sched_getparam(pid).sched_priority == 10
+    assert os.sched_getscheduler(b.proc.pid) == os.SCHED_OTHER
+    for pid in (_child_pid(b, "master_controller"), _child_pid(b, "slave")):
+        threads = _threads(pid)
+        _name, main_policy, main_prio = threads[pid]
+        assert (main_policy, main_prio) == (os.SCHED_FIFO, 10), (pid, threads[pid])
+        dds = {tid: t for tid, t in threads.items() if t[0].startswith("dds.")}
+        assert dds, f"no DDS threads found in {pid}: {threads}"
+        assert all(t[1] == os.SCHED_OTHER for t in dds.values()), dds
     b.proc.send_signal(signal.SIGINT)
     assert b.wait(30.0) == 0, b.stderr[-3000:]
-    assert b.summary()["rt_priority"] == 10
+    s = b.summary()
+    assert s["rt_priority"] == 10
+    assert s["realtime"]["requested"] == 10
+    assert s["realtime"]["rt_throttling"]["period_us"] in (None, 1_000_000) or s["realtime"]["rt_throttling"]["period_us"] > 0
     _assert_clean(b)
+
+
+@needs_nodes
+def test_rt_priority_auto_composed_says_what_ran(run, tmp_path: Path) -> None:
+    """The default (``auto``) in compose: where SCHED_FIFO is permitted the executor thread runs FIFO 50
+    and the DDS threads SCHED_OTHER, and the summary lists them; where not, normal scheduling, said so."""
+    permitted = True
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    except PermissionError:
+        permitted = False
+    b = run("--duration", "3")
+    assert b.wait(90.0) == 0, b.stderr[-3000:]
+    rt = b.summary()["realtime"]
+    assert rt["requested"] == "auto"
+    if not permitted:
+        assert rt["priority"] == 0 and "not permitted" in rt["reason"]
+        return
+    assert rt["priority"] == 50 and rt["control_thread"]["policy"] == "SCHED_FIFO"
+    threads = rt["control_thread"]["threads"]
+    main = [t for t in threads if t["tid"] == rt["control_thread"]["tid"]]
+    assert main and main[0]["policy"] == "SCHED_FIFO" and main[0]["priority"] == 50
+    dds = [t for t in threads if t["name"].startswith("dds.")]
+    assert dds and all(t["policy"] == "SCHED_OTHER" for t in dds), dds
+    assert "SCHED_FIFO 50 for the control threads" in b.stdout

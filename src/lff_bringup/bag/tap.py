@@ -15,7 +15,7 @@ memory copy per message (~1 us); it never blocks, never waits for the reader: a 
 message and counts it (``dropped``), so a dead or stalled recorder never stops or slows the loop. The
 reader side (:class:`TapReader`) is polled by the recorder's writer thread.
 
-Layout of the file: a header of 16 little-endian uint64 (:data:`H_MAGIC` ... ), a topic table (JSON lines
+Layout of the file: a header of 16 uint64 in the machine's byte order (:data:`H_MAGIC` ... ), a topic table (JSON lines
 ``{"i": index, "name": topic, "type": "pkg/msg/Name"}``, appended by the producer before the topic's first
 message; its length in the header is updated after the bytes), then the data ring. A record is
 ``uint32 payload length, uint16 topic index, uint16 0, uint64 log time [ns], payload``, padded to 8 bytes;
@@ -36,8 +36,6 @@ import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
-
-import numpy as np
 
 __all__ = ["TapError", "TapRing", "TapReader", "DEFAULT_CAPACITY", "topic_type_name"]
 
@@ -82,11 +80,20 @@ class TapRing:
             raise TapError(f"cannot create the tap file {self.path}: {exc}") from exc
         try:
             os.ftruncate(fd, size)
-            self._mm = mmap.mmap(fd, size)
-        finally:
+            # pages allocated and mapped now, not by a page fault in the control thread's first pass
+            os.posix_fallocate(fd, 0, size)
+            flags = mmap.MAP_SHARED | getattr(mmap, "MAP_POPULATE", 0)
+            self._mm = mmap.mmap(fd, size, flags=flags)
+        except OSError as exc:
             os.close(fd)
-        self._hdr = np.frombuffer(self._mm, dtype="<u8", count=16)
+            self.path.unlink(missing_ok=True)
+            raise TapError(f"cannot size the tap file {self.path} to {size} bytes: {exc}") from exc
+        else:
+            os.close(fd)
         self._buf = memoryview(self._mm)
+        # the header as machine words: an item of a cast memoryview is a plain int, several times cheaper
+        # per put than a numpy scalar (the reader, in the same machine, maps the same words)
+        self._hdr = self._buf[:HEADER_BYTES].cast("Q")
         self._data = self._buf[HEADER_BYTES + TABLE_CAP:]
         self.capacity = capacity
         self._table_len = 0
@@ -148,7 +155,7 @@ class TapRing:
         tail = cap - off
         need = size if size <= tail else tail + size
         self._put += 1
-        if self.closed or need > cap - (w - int(self._hdr[H_READ])):
+        if self.closed or need > cap - (w - self._hdr[H_READ]):
             self._dropped += 1
             self._hdr[H_DROPPED] = self._dropped
             self._hdr[H_DROPPED_BYTES] += n0
@@ -180,9 +187,9 @@ class TapRing:
         return self._dropped
 
     def stats(self) -> dict[str, Any]:
-        w, r = int(self._hdr[H_WRITE]), int(self._hdr[H_READ])
+        w, r = int(self._hdr[H_WRITE]), self._hdr[H_READ]
         return {"path": str(self.path), "capacity_bytes": self.capacity, "published": self._put,
-                "dropped": self._dropped, "dropped_bytes": int(self._hdr[H_DROPPED_BYTES]),
+                "dropped": self._dropped, "dropped_bytes": self._hdr[H_DROPPED_BYTES],
                 "unread_bytes": w - r, "topics": len(self.topics)}
 
     def close(self) -> None:
@@ -213,14 +220,14 @@ class TapReader:
             self._mm = mmap.mmap(fd, size)
         finally:
             os.close(fd)
-        self._hdr = np.frombuffer(self._mm, dtype="<u8", count=16)
+        self._buf = memoryview(self._mm)
+        self._hdr = self._buf[:HEADER_BYTES].cast("Q")  # native words: one machine, one byte order
         if int(self._hdr[H_MAGIC]) != MAGIC:
             raise TapError(f"{self.path} is not a tap file (bad magic)")
         self.capacity = int(self._hdr[H_CAPACITY])
         table_cap = int(self._hdr[H_TABLE_CAP])
         if size != HEADER_BYTES + table_cap + self.capacity:
             raise TapError(f"{self.path}: size {size} does not match its header")
-        self._buf = memoryview(self._mm)
         self._table = self._buf[HEADER_BYTES:HEADER_BYTES + table_cap]
         self._data = self._buf[HEADER_BYTES + table_cap:]
         self._table_read = 0
@@ -283,7 +290,7 @@ class TapReader:
                 "dropped_bytes": int(hdr[H_DROPPED_BYTES]), "unread_bytes": self.pending}
 
     def close(self) -> None:
-        self._hdr = None  # type: ignore[assignment]
+        self._hdr.release()
         self._table.release()
         self._data.release()
         self._buf.release()

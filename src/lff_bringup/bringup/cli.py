@@ -29,6 +29,8 @@ import os
 import sys
 from collections.abc import Sequence
 
+from lff_common.realtime import DEFAULT_RT_PRIORITY, rt_permitted
+
 from ..config import ConfigError
 from .compose import run_compose
 from .isolate import run_isolate
@@ -48,15 +50,22 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_CONFIG
     if plan.domain_id is not None:
         os.environ["ROS_DOMAIN_ID"] = str(plan.domain_id)
-    if plan.args.rt_priority:
-        # before rclpy and DDS start their threads, and before any child is forked: all inherit it
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(plan.args.rt_priority))
-        except (PermissionError, OSError) as exc:
-            print(f"lff-bringup: error: --rt-priority {plan.args.rt_priority}: cannot set SCHED_FIFO ({exc}); "
-                  "needs root, CAP_SYS_NICE or an rtprio limit (ulimit -r)", file=sys.stderr)
+    # Real time: only the control threads, set once the nodes exist (compose.py, graph.run_node); here only
+    # whether the machine permits it. auto falls back to normal scheduling and says so.
+    requested = plan.args.rt_priority
+    if requested == "auto":
+        ok, why = rt_permitted(DEFAULT_RT_PRIORITY)
+        plan.rt_priority, plan.rt_reason = (DEFAULT_RT_PRIORITY if ok else 0), f"auto: {why}"
+    elif requested:
+        ok, why = rt_permitted(int(requested))
+        if not ok:
+            print(f"lff-bringup: error: --rt-priority {requested}: {why}", file=sys.stderr)
             return EXIT_CONFIG
-        log(f"SCHED_FIFO priority {plan.args.rt_priority} (inherited by the node processes and DDS threads)")
+        plan.rt_priority, plan.rt_reason = int(requested), f"--rt-priority {requested}"
+    else:
+        plan.rt_priority, plan.rt_reason = 0, "--rt-priority 0"
+    log(f"scheduling: SCHED_FIFO {plan.rt_priority} for the control threads, DDS and other threads SCHED_OTHER "
+        f"({plan.rt_reason})" if plan.rt_priority else f"scheduling: normal (SCHED_OTHER) ({plan.rt_reason})")
     stop = StopFlag()
     state = RunState(plan, stop)
     log(f"{plan.args.mode} / {plan.args.layout} / method {plan.method[0]}/{plan.method[1]} / nodes "

@@ -15,6 +15,11 @@ from collections.abc import Mapping
 from typing import Any
 
 from lff_common.node_support import set_publish_tap, stop_while_ticking
+from lff_common.realtime import (
+    RealtimeError,
+    make_control_thread_realtime,
+    thread_policies,
+)
 
 from . import graph as G
 from .hwcheck import hardware_check
@@ -84,6 +89,14 @@ def run_compose(state: RunState) -> int:
         if tap is not None:
             state.extra["recorder_proc"] = _start_recorder_process(plan, tap=str(tap.path))
             log(f"recording through the bag tap {tap.path} ({len(tap.topics)} topics from shared memory, the rest over DDS)")
+        if plan.rt_priority:
+            # this thread spins the executor (the ticks run here) and starts the EventsExecutor's timer
+            # thread on its first spin, which inherits it; the DDS threads, started with the first node
+            # above, stay SCHED_OTHER
+            try:
+                state.extra["realtime"] = make_control_thread_realtime(plan.rt_priority)
+            except RealtimeError as exc:
+                raise StartupError(str(exc)) from exc
 
         G.freeze_gc()
 
@@ -103,6 +116,8 @@ def run_compose(state: RunState) -> int:
                 f"up to then (check it with: lff-bag check {plan.args.record})")
 
         _wait_matched(state, mon, spin, check_failure)
+        if plan.rt_priority:
+            state.extra["realtime"]["threads"] = thread_policies()
         if plan.args.mode == "hardware" and not state.stop.is_set():
             hardware_check(state, mon, spin)
         device = nodes.get("master_device_sim")

@@ -540,6 +540,8 @@ def run_node(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--trace-out", type=Path, default=None)
     p.add_argument("--trace-samples", type=int, default=200_000)
     p.add_argument("--executor", default="events", choices=("events", "single"))
+    p.add_argument("--rt-priority", type=int, default=0, metavar="N",
+                   help="SCHED_FIFO N for this process's control thread (set once the nodes exist; 0: off)")
     a = p.parse_args(argv)
     table = {**NODES, RECORDER.name: RECORDER}
     names = [n.strip() for n in a.nodes.split(",") if n.strip()]
@@ -582,6 +584,16 @@ def run_node(argv: Sequence[str] | None = None) -> int:
         executor = make_executor(a.executor, rclpy.get_default_context())
         for node in nodes.values():
             executor.add_node(node)
+        if a.rt_priority:  # this thread spins (and starts the executor's timer thread); DDS threads stay as they are
+            from lff_common.realtime import RealtimeError, make_control_thread_realtime
+
+            try:
+                rt = make_control_thread_realtime(a.rt_priority)
+            except RealtimeError as exc:
+                status(next(iter(nodes)), str(exc))
+                return EXIT_STARTUP_ERROR
+            print(f"[lff-node] {','.join(nodes)}: SCHED_FIFO {rt['priority']} on the control thread "
+                  f"(tid {rt['tid']}), DDS threads SCHED_OTHER", file=sys.stderr, flush=True)
         freeze_gc()
         while rclpy.ok() and not stop.is_set():
             try:

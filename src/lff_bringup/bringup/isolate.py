@@ -158,7 +158,9 @@ def run_isolate(state: RunState) -> int:
         stats = Path(tmp.name) / f"{label}.stats.json"
         cmd = [sys.executable, "-m", "lff_bringup.bringup.graph", "run", ",".join(spec.key for spec in group),
                "--stats-out", str(stats), "--status-out", str(Path(tmp.name) / f"{label}.status.json"),
-               "--executor", plan.args.executor, "--ros-args"]
+               "--executor", plan.args.executor,
+               *(["--rt-priority", str(plan.rt_priority)] if plan.rt_priority and G.RECORDER not in group else []),
+               "--ros-args"]
         if len(group) == 1:
             cmd += ["-r", f"__node:={group[0].name}"]
         if changed:

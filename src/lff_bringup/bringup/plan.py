@@ -92,8 +92,10 @@ def parse_args(argv: Sequence[str] | None) -> tuple[argparse.Namespace, list[str
     p.add_argument("--executor", choices=("events", "single"), default="events",
                    help="executor of the node(s): EventsExecutor (default) or SingleThreadedExecutor (comparison)")
     p.add_argument("--summary", type=Path, default=None, help=f"summary.json path when not recording (default {DEFAULT_SUMMARY})")
-    p.add_argument("--rt-priority", type=int, default=0, metavar="N",
-                   help="run the nodes with SCHED_FIFO priority N (1..99; needs root or CAP_SYS_NICE; 0 = off)")
+    p.add_argument("--rt-priority", default="auto", metavar="N|auto",
+                   help="SCHED_FIFO priority N (1..99) for the nodes' control threads only (set after rclpy is "
+                        "initialised, DDS threads stay SCHED_OTHER; needs root, CAP_SYS_NICE or ulimit -r); "
+                        "0 = normal scheduling; auto (default) = 50 where the machine permits it, else 0")
     p.add_argument("--match-timeout", type=float, default=30.0, help="bound of the wait for all peers [s]")
     p.add_argument("--input-timeout", type=float, default=5.0, help="hardware: bound of the wait for each driver input [s]")
     p.add_argument("--no-metrics", action="store_true", help="do not collect traces (no RMSE in the summary)")
@@ -124,6 +126,8 @@ class Plan:
     summary_path: Path
     method: tuple[str, str]
     recorder: str = ""                        # "", "class", "process" or "tap" (a process fed by the bag tap)
+    rt_priority: int = 0                      # SCHED_FIFO of the control threads (0: normal), resolved by main()
+    rt_reason: str = ""                       # why (auto: permitted or not)
 
     @property
     def sim(self) -> bool:
@@ -178,8 +182,13 @@ def prepare(argv: Sequence[str] | None = None) -> Plan:
             raise ConfigError(f"ROS_DOMAIN_ID={env_domain!r} is not a domain id 0..232")
     if a.duration is not None and not (math.isfinite(a.duration) and a.duration > 0.0):
         raise ConfigError(f"--duration {a.duration}: must be > 0")
-    if not 0 <= a.rt_priority <= 99:
-        raise ConfigError(f"--rt-priority {a.rt_priority}: must be 1..99 (0 = off)")
+    rt = str(a.rt_priority).strip().lower()
+    if rt != "auto":
+        if not rt.lstrip("-").isdigit() or not 0 <= int(rt) <= 99:
+            raise ConfigError(f"--rt-priority {a.rt_priority}: must be 1..99, 0 (off) or auto")
+        a.rt_priority = int(rt)
+    else:
+        a.rt_priority = "auto"
     if a.match_timeout <= 0 or a.input_timeout <= 0:
         raise ConfigError("--match-timeout and --input-timeout must be > 0")
     if not (math.isfinite(a.fault_grace_s) and 0.0 <= a.fault_grace_s <= 10.0):

@@ -10,6 +10,8 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
+from lff_common.realtime import reset_child_scheduling
+
 from . import graph as G
 from .monitor import Monitor
 from .plan import Plan, RunIncomplete, StartupError, _recorder_exe, log
@@ -133,6 +135,9 @@ def _recorder_params(plan: Plan, Parameter: Any) -> list[Any]:
     return [Parameter("bag", Parameter.Type.STRING, str(plan.args.record.resolve()))]
 
 
+RECORDER_NICE = 10
+
+
 def _start_recorder_process(plan: Plan, tap: str | None = None) -> Any:
     """``lff-recorder`` in its own session (its bag from ``--record``; ``tap``: the bag tap's file)."""
     import subprocess
@@ -142,8 +147,14 @@ def _start_recorder_process(plan: Plan, tap: str | None = None) -> Any:
     exe = _recorder_exe() or "lff-recorder"
     cmd = [exe, "--ros-args", "-r", f"__node:={G.RECORDER.name}", "-p", f"bag:={plan.args.record.resolve()}",
            *(["-p", f"tap:={tap}"] if tap else []), *plan.ros_args]
+    def preexec() -> None:  # between fork and exec
+        _pdeathsig()
+        # never the control thread's SCHED_FIFO (a child inherits its forking thread's); a bulk writer
+        # fed by a ring yields to the loop: nice 10
+        reset_child_scheduling(RECORDER_NICE)
+
     return subprocess.Popen(cmd, env=child_env(plan.domain_id, executable=exe), start_new_session=True,
-                            preexec_fn=_pdeathsig, stdin=subprocess.DEVNULL)
+                            preexec_fn=preexec, stdin=subprocess.DEVNULL)
 
 
 def _stop_recorder_process(state: RunState) -> None:

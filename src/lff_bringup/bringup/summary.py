@@ -12,6 +12,8 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from lff_common.realtime import rt_throttling
+
 from . import graph as G
 from .runs import RunState
 
@@ -58,6 +60,9 @@ def print_summary(summary: Mapping[str, Any], stream: Any = sys.stdout) -> None:
     w = stream.write
     w(f"lff-bringup: {summary.get('mode')} / {summary.get('layout')} / executor {summary.get('executor')} / "
       f"method {summary.get('method')} / {summary.get('status')}\n")
+    rt = summary.get("rt_priority")
+    w(f"  scheduling: {f'SCHED_FIFO {rt} for the control threads' if rt else 'normal (SCHED_OTHER)'}"
+      f" / recorder {summary.get('recorder') or 'none'}\n")
     w(f"  run {summary.get('run_s', 0.0):.2f} s, CPU {summary.get('cpu_cores', float('nan')):.2f} cores\n")
     w(f"  {'node':20s} {'rate Hz':>8s} {'p50 ms':>7s} {'p99 ms':>7s} {'max ms':>7s} {'late %':>7s} {'missed':>7s} {'rejected':>8s}\n")
     for name, row in summary.get("nodes", {}).items():
@@ -114,7 +119,9 @@ def build_summary(state: RunState) -> dict[str, Any]:
         "layout": plan.args.layout,
         "executor": plan.args.executor,
         "recorder": {"class": "composed", "process": "process", "tap": "tap"}.get(plan.recorder) if plan.recorder else None,
-        "rt_priority": plan.args.rt_priority,
+        "rt_priority": plan.rt_priority,
+        "realtime": {"requested": plan.args.rt_priority, "priority": plan.rt_priority, "reason": plan.rt_reason,
+                     "control_thread": state.extra.get("realtime"), "rt_throttling": rt_throttling()},
         "only": plan.args.only,
         "method": f"{plan.method[0]}/{plan.method[1]}",
         "method_name": plan.args.method,

@@ -1,0 +1,130 @@
+"""Real-time scheduling of the control thread (Linux), ROS-free.
+
+How real-time Linux wants it, and what was measured here (issue 15, docs/bringup.md):
+
+- SCHED_FIFO for the control thread only: the thread that spins the executor (its tick callbacks
+  run there) and the threads it creates after the promotion (rclpy's EventsExecutor starts its timer
+  thread on the first spin). It is set after rclpy is initialised and the nodes exist, so the DDS
+  threads (created with the context's first node) stay SCHED_OTHER and cannot stall the loop.
+  Promoting the whole process before rclpy starts, as lff did before, also made every child forked
+  from it SCHED_FIFO: the recorder's drain loop then ran at the control loop's own priority, and a
+  FIFO thread is never preempted by one of equal priority (tick gaps of 70 ms in ``main-job+rt``).
+- Children started from a real-time thread are reset to SCHED_OTHER (:func:`reset_child_scheduling`,
+  as a ``preexec_fn``), at a positive nice for a bulk writer.
+- RT throttling: the kernel lets real-time tasks use ``sched_rt_runtime_us`` of every
+  ``sched_rt_period_us`` (950 ms of 1 s here) and then stops them for the rest of the period: a FIFO
+  thread that never sleeps would stall 50 ms a second. The control thread sleeps between ticks (about
+  0.3 of a core per node), far from the limit; :func:`rt_throttling` reads the limit so the summary
+  can say how close a run came.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+from pathlib import Path
+from typing import Any
+
+__all__ = [
+    "DEFAULT_RT_PRIORITY",
+    "RealtimeError",
+    "make_control_thread_realtime",
+    "reset_child_scheduling",
+    "rt_permitted",
+    "rt_throttling",
+    "thread_policies",
+]
+
+DEFAULT_RT_PRIORITY = 50  # as ros2_control's controller manager: above normal tasks, below the kernel's 99
+_POLICY_NAMES = {getattr(os, n): n for n in ("SCHED_OTHER", "SCHED_FIFO", "SCHED_RR", "SCHED_BATCH", "SCHED_IDLE")
+                 if hasattr(os, n)}
+
+
+class RealtimeError(OSError):
+    """SCHED_FIFO could not be set (no root, CAP_SYS_NICE or rtprio limit), or a bad priority."""
+
+
+def _check_priority(priority: int) -> int:
+    p = int(priority)
+    if not 1 <= p <= 99:
+        raise RealtimeError(f"SCHED_FIFO priority {priority}: must be 1..99")
+    return p
+
+
+def rt_permitted(priority: int = DEFAULT_RT_PRIORITY) -> tuple[bool, str]:
+    """Whether this process may use SCHED_FIFO at ``priority``: tried on a short-lived thread, so nothing
+    about the caller changes. Returns ``(ok, reason)``."""
+    p = _check_priority(priority)
+    result: list[tuple[bool, str]] = []
+
+    def attempt() -> None:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(p))
+            result.append((True, f"SCHED_FIFO {p} permitted"))
+        except (PermissionError, OSError) as exc:
+            why = (f"SCHED_FIFO {p} not permitted ({exc.strerror or exc}); needs root, CAP_SYS_NICE or an "
+                   "rtprio limit (ulimit -r)")
+            result.append((False, why))
+
+    t = threading.Thread(target=attempt, name="lff-rt-probe", daemon=True)
+    t.start()
+    t.join(5.0)
+    return result[0] if result else (False, "the SCHED_FIFO probe thread did not finish")
+
+
+def make_control_thread_realtime(priority: int) -> dict[str, Any]:
+    """SCHED_FIFO ``priority`` for the calling thread only (Linux: pid 0 of ``sched_setscheduler`` is the
+    calling thread). Threads it creates afterwards inherit it; threads that already exist keep theirs.
+    Raises :class:`RealtimeError` when not permitted."""
+    p = _check_priority(priority)
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(p))
+    except (PermissionError, OSError) as exc:
+        raise RealtimeError(f"cannot set SCHED_FIFO {p} on the control thread ({exc.strerror or exc}); needs "
+                            "root, CAP_SYS_NICE or an rtprio limit (ulimit -r)") from exc
+    return {"policy": "SCHED_FIFO", "priority": p, "tid": threading.get_native_id(),
+            "thread": threading.current_thread().name}
+
+
+def reset_child_scheduling(nice: int = 0) -> None:
+    """For ``subprocess.Popen(preexec_fn=...)``: the child gets SCHED_OTHER at ``nice`` whatever the forking
+    thread had (a FIFO parent's children are FIFO otherwise). Best effort: never fails the fork."""
+    try:
+        if os.sched_getscheduler(0) != os.SCHED_OTHER:
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        if nice:
+            os.setpriority(os.PRIO_PROCESS, 0, int(nice))
+    except OSError:
+        pass
+
+
+def rt_throttling() -> dict[str, Any]:
+    """The kernel's real-time budget: ``runtime_us`` of every ``period_us`` (``runtime_us`` -1: unlimited)."""
+    out: dict[str, Any] = {}
+    for key, name in (("runtime_us", "sched_rt_runtime_us"), ("period_us", "sched_rt_period_us")):
+        try:
+            out[key] = int(Path("/proc/sys/kernel", name).read_text().strip())
+        except (OSError, ValueError):
+            out[key] = None
+    rt, per = out.get("runtime_us"), out.get("period_us")
+    out["share"] = (None if rt is None or per in (None, 0) else 1.0 if rt < 0 else rt / per)
+    return out
+
+
+def thread_policies() -> list[dict[str, Any]]:
+    """Every thread of this process: tid, name, scheduling policy and priority (what ran, for the summary)."""
+    out = []
+    task = Path("/proc/self/task")
+    try:
+        tids = sorted(int(t) for t in os.listdir(task))
+    except OSError:
+        return out
+    for tid in tids:
+        try:
+            comm = (task / str(tid) / "comm").read_text().strip()
+            pol = os.sched_getscheduler(tid)
+            prio = os.sched_getparam(tid).sched_priority
+        except OSError:
+            continue  # the thread ended meanwhile
+        out.append({"tid": tid, "name": comm, "policy": _POLICY_NAMES.get(pol, str(pol)), "priority": prio})
+    return out
