@@ -30,6 +30,7 @@ __all__ = [
     "RealtimeError",
     "make_control_thread_realtime",
     "reset_child_scheduling",
+    "reset_inherited_realtime",
     "rt_permitted",
     "rt_throttling",
     "thread_policies",
@@ -96,6 +97,23 @@ def reset_child_scheduling(nice: int = 0) -> None:
             os.setpriority(os.PRIO_PROCESS, 0, int(nice))
     except OSError:
         pass
+
+
+def reset_inherited_realtime() -> str | None:
+    """Call first thing in a process that will start DDS: a real-time policy inherited from the parent
+    (a test or a shell at SCHED_FIFO) would make every thread started later real time too, the DDS
+    threads included, where one busy thread starves the machine (a Fast DDS thread spinning after its
+    peer was SIGKILLed held both cores at FIFO 10 for minutes). Resets the calling thread to SCHED_OTHER
+    and returns what it had (None when it was not real time)."""
+    try:
+        pol = os.sched_getscheduler(0)
+        if pol not in (os.SCHED_FIFO, os.SCHED_RR):
+            return None
+        was = f"{_POLICY_NAMES.get(pol, pol)} {os.sched_getparam(0).sched_priority}"
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    except OSError:
+        return None
+    return was
 
 
 def rt_throttling() -> dict[str, Any]:

@@ -29,7 +29,7 @@ import os
 import sys
 from collections.abc import Sequence
 
-from lff_common.realtime import DEFAULT_RT_PRIORITY, rt_permitted
+from lff_common.realtime import DEFAULT_RT_PRIORITY, reset_inherited_realtime, rt_permitted
 
 from ..config import ConfigError
 from .compose import run_compose
@@ -50,6 +50,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_CONFIG
     if plan.domain_id is not None:
         os.environ["ROS_DOMAIN_ID"] = str(plan.domain_id)
+    inherited = reset_inherited_realtime()  # before rclpy starts any thread
+    if inherited:
+        log(f"inherited {inherited} reset to SCHED_OTHER: only the control threads run real time (--rt-priority)")
     # Real time: only the control threads, set once the nodes exist (compose.py, graph.run_node); here only
     # whether the machine permits it. auto falls back to normal scheduling and says so.
     requested = plan.args.rt_priority

@@ -560,6 +560,9 @@ def run_node(argv: Sequence[str] | None = None) -> int:
                 pass
 
     stop = _install_stop_flag()
+    from lff_common.realtime import reset_inherited_realtime
+
+    reset_inherited_realtime()  # DDS threads SCHED_OTHER; --rt-priority promotes the control thread below
     import rclpy
     from rclpy.executors import ExternalShutdownException
     from rclpy.signals import SignalHandlerOptions
