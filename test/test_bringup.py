@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -476,6 +477,9 @@ def test_hardware_refuses_wrong_frame_and_accepts_remapped_driver(run, tmp_path:
         ctx.try_shutdown()
 
 
+_RECEIVE = re.compile(r"^dds\.(udp|shm)\.\d+$")  # Fast DDS's transport receive threads
+
+
 def _threads(pid: int) -> dict[int, tuple[str, int, int]]:
     """tid -> (name, policy, priority) of every thread of ``pid``."""
     out = {}
@@ -491,8 +495,8 @@ def _threads(pid: int) -> dict[int, tuple[str, int, int]]:
 @needs_nodes
 def test_rt_priority_reaches_only_the_control_threads(run, tmp_path: Path) -> None:
     """``--rt-priority N``: SCHED_FIFO N for each node process's control thread (its main thread, which
-    spins the executor) and the executor threads it starts; the DDS threads, started before, stay
-    SCHED_OTHER, and so does the supervising bringup process."""
+    spins the executor) and the executor threads it starts; the DDS transport receive threads one below;
+    the other DDS threads, started before, stay SCHED_OTHER, and so does the supervising bringup process."""
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
         os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
@@ -507,7 +511,9 @@ def test_rt_priority_reaches_only_the_control_threads(run, tmp_path: Path) -> No
         assert (main_policy, main_prio) == (os.SCHED_FIFO, 10), (pid, threads[pid])
         dds = {tid: t for tid, t in threads.items() if t[0].startswith("dds.")}
         assert dds, f"no DDS threads found in {pid}: {threads}"
-        assert all(t[1] == os.SCHED_OTHER for t in dds.values()), dds
+        receive = {tid: t for tid, t in dds.items() if _RECEIVE.match(t[0])}
+        assert receive and all((t[1], t[2]) == (os.SCHED_FIFO, 9) for t in receive.values()), receive
+        assert all(t[1] == os.SCHED_OTHER for tid, t in dds.items() if tid not in receive), dds
     b.proc.send_signal(signal.SIGINT)
     assert b.wait(30.0) == 0, b.stderr[-3000:]
     s = b.summary()
@@ -539,5 +545,8 @@ def test_rt_priority_auto_composed_says_what_ran(run, tmp_path: Path) -> None:
     main = [t for t in threads if t["tid"] == rt["control_thread"]["tid"]]
     assert main and main[0]["policy"] == "SCHED_FIFO" and main[0]["priority"] == 50
     dds = [t for t in threads if t["name"].startswith("dds.")]
-    assert dds and all(t["policy"] == "SCHED_OTHER" for t in dds), dds
+    receive = [t for t in dds if _RECEIVE.match(t["name"])]
+    assert receive and all((t["policy"], t["priority"]) == ("SCHED_FIFO", 49) for t in receive), receive
+    assert all(t["policy"] == "SCHED_OTHER" for t in dds if t not in receive), dds
+    assert rt["control_thread"]["receive_threads"] == len(receive)
     assert "SCHED_FIFO 50 for the control threads" in b.stdout

@@ -5,7 +5,9 @@ How real-time Linux wants it, and what was measured here (issue 15, docs/bringup
 - SCHED_FIFO for the control thread only: the thread that spins the executor (its tick callbacks
   run there) and the threads it creates after the promotion (rclpy's EventsExecutor starts its timer
   thread on the first spin). It is set after rclpy is initialised and the nodes exist, so the DDS
-  threads (created with the context's first node) stay SCHED_OTHER and cannot stall the loop.
+  threads (created with the context's first node) stay SCHED_OTHER and cannot stall the loop; only
+  their transport receive threads, which run when a sample arrives, go one priority below the loop
+  (:func:`make_receive_threads_realtime`), so inputs from other processes are not left waiting.
   Promoting the whole process before rclpy starts, as lff did before, also made every child forked
   from it SCHED_FIFO: the recorder's drain loop then ran at the control loop's own priority, and a
   FIFO thread is never preempted by one of equal priority (tick gaps of 70 ms in ``main-job+rt``).
@@ -21,6 +23,7 @@ How real-time Linux wants it, and what was measured here (issue 15, docs/bringup
 from __future__ import annotations
 
 import os
+import re
 import threading
 from pathlib import Path
 from typing import Any
@@ -29,6 +32,7 @@ __all__ = [
     "DEFAULT_RT_PRIORITY",
     "RealtimeError",
     "make_control_thread_realtime",
+    "make_receive_threads_realtime",
     "reset_child_scheduling",
     "reset_inherited_realtime",
     "rt_permitted",
@@ -85,6 +89,30 @@ def make_control_thread_realtime(priority: int) -> dict[str, Any]:
                             "root, CAP_SYS_NICE or an rtprio limit (ulimit -r)") from exc
     return {"policy": "SCHED_FIFO", "priority": p, "tid": threading.get_native_id(),
             "thread": threading.current_thread().name}
+
+
+# Fast DDS's transport receive threads are named after their port ("dds.udp.7411", "dds.shm.7000"); the
+# shared-memory watchdog ("dds.shm.wdog"), the event thread ("dds.ev.0") and the asynchronous writer
+# ("dds.asyn.0.0", the one seen spinning after a peer's SIGKILL) are not receive threads
+_RECEIVE_THREAD = re.compile(r"^dds\.(udp|shm)\.\d+$")
+
+
+def make_receive_threads_realtime(priority: int) -> list[dict[str, Any]]:
+    """SCHED_FIFO ``priority`` (one below the control thread's, by the callers) for this process's DDS
+    receive threads, so samples from other processes (drivers, the other half of a split graph, the
+    channel over the network) are taken off the transport as they arrive even on a busy machine; they
+    only run when data arrives, unlike the DDS threads that stay SCHED_OTHER. Returns what was promoted
+    (empty with an RMW that names its threads otherwise)."""
+    p = _check_priority(priority)
+    done = []
+    for t in thread_policies():
+        if _RECEIVE_THREAD.match(t["name"]) and t["policy"] == "SCHED_OTHER":
+            try:
+                os.sched_setscheduler(t["tid"], os.SCHED_FIFO, os.sched_param(p))
+            except OSError:
+                continue
+            done.append({**t, "policy": "SCHED_FIFO", "priority": p})
+    return done
 
 
 def reset_child_scheduling(nice: int = 0) -> None:

@@ -18,6 +18,7 @@ from lff_common.node_support import set_publish_tap, stop_while_ticking
 from lff_common.realtime import (
     RealtimeError,
     make_control_thread_realtime,
+    make_receive_threads_realtime,
     thread_policies,
 )
 
@@ -95,6 +96,7 @@ def run_compose(state: RunState) -> int:
             # above, stay SCHED_OTHER
             try:
                 state.extra["realtime"] = make_control_thread_realtime(plan.rt_priority)
+                state.extra["realtime"]["receive_threads"] = len(make_receive_threads_realtime(max(1, plan.rt_priority - 1)))
             except RealtimeError as exc:
                 raise StartupError(str(exc)) from exc
 

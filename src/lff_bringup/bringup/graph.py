@@ -588,15 +588,17 @@ def run_node(argv: Sequence[str] | None = None) -> int:
         for node in nodes.values():
             executor.add_node(node)
         if a.rt_priority:  # this thread spins (and starts the executor's timer thread); DDS threads stay as they are
-            from lff_common.realtime import RealtimeError, make_control_thread_realtime
+            from lff_common.realtime import RealtimeError, make_control_thread_realtime, make_receive_threads_realtime
 
             try:
                 rt = make_control_thread_realtime(a.rt_priority)
+                rx = make_receive_threads_realtime(max(1, a.rt_priority - 1))
             except RealtimeError as exc:
                 status(next(iter(nodes)), str(exc))
                 return EXIT_STARTUP_ERROR
             print(f"[lff-node] {','.join(nodes)}: SCHED_FIFO {rt['priority']} on the control thread "
-                  f"(tid {rt['tid']}), DDS threads SCHED_OTHER", file=sys.stderr, flush=True)
+                  f"(tid {rt['tid']}), {len(rx)} DDS receive threads one below, the other DDS threads "
+                  "SCHED_OTHER", file=sys.stderr, flush=True)
         freeze_gc()
         while rclpy.ok() and not stop.is_set():
             try:
