@@ -646,8 +646,9 @@ def test_killed_slave_process_master_fades_to_the_fallback(ros, bringups) -> Non
     assert faded.any(), "alpha and F~_m never reached 0"
     i_faded = int(np.argmax(faded))
     t_faded = float(ms["t"][i_faded])
-    # the fallback from then on: no LFF, no F~_m, pure damping u = -(gamma + fallback_damping) V_m
-    fb = ms["t"] >= t_faded
+    # the fallback from then on: no LFF, no F~_m, pure damping u = -(gamma + fallback_damping) V_m, until
+    # the run's own stop (master.interrupt(): state 'stopping', the command fades to zero, test_recording_live)
+    fb = (ms["t"] >= t_faded) & (ms["state"] != "stopping")
     assert np.all(ms["alpha"][fb] == 0.0) and np.all(ms["f_m"][fb] == 0.0)
     damping = -(ms["gamma"][fb] + FALLBACK_DAMPING) * ms["velocity"][fb]
     err = np.abs(ms["force_command"][fb] - np.clip(damping, -FORCE_LIMIT_N, FORCE_LIMIT_N))
