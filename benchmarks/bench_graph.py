@@ -345,6 +345,27 @@ def ratio_report(rows: list[dict[str, Any]], floor: dict[str, Any]) -> list[dict
     return out
 
 
+def _median_ratios(per_round: list[list[dict[str, Any]]]) -> list[dict[str, Any]]:
+    """Each target's median over the rounds, judged against its limit like one round's value."""
+    out = []
+    for t in per_round[0]:
+        values = [next((x["value"] for x in rr if x["target"] == t["target"]), None) for rr in per_round]
+        nums = [float(v) for v in values if isinstance(v, (int, float))]
+        med = float(np.median(nums)) if nums else None
+        ok = None
+        if t["pass"] is not None and med is not None:
+            lim = t["limit"]
+            if lim.startswith("<= "):
+                ok = med <= float(lim[3:])
+            elif lim.startswith(">= "):
+                ok = med >= float(lim[3:])
+            else:
+                ok = med == float(lim)
+        out.append({"target": t["target"], "value": None if med is None else round(med, 3), "limit": t["limit"],
+                    "pass": ok, "rounds": values})
+    return out
+
+
 def check_targets(row: dict[str, Any]) -> list[tuple[str, bool, str]]:
     out = []
     ctl = [row["nodes"][n] for n in NODES if row["nodes"][n].get("ticks")]
@@ -399,6 +420,9 @@ def main() -> int:
     ap.add_argument("--no-floor", action="store_true", help="do not run the rclpy floor first (no ratio table)")
     ap.add_argument("--out", type=Path, default=REPO / "results" / "bench" / "bench_graph.json")
     ap.add_argument("--strict", action="store_true", help="exit 1 when the default layout misses a target")
+    ap.add_argument("--rounds", type=int, default=1,
+                    help="repeat floor + layouts this many times, interleaved; issue 15's ratios are judged on "
+                         "the median over the rounds (a shared machine's load drifts within minutes)")
     a = ap.parse_args()
     layouts = [x.strip() for x in a.layouts.split(",") if x.strip()]
     bad = [x for x in layouts if x not in LAYOUTS]
@@ -414,25 +438,38 @@ def main() -> int:
     print(f"bench_graph: {a.duration:g} s per layout, ROS_DOMAIN_ID={domain}, {os.cpu_count()} cores, layouts "
           f"{', '.join(layouts)}; load average before: {os.getloadavg()[0]:.2f} (other work on the machine skews "
           "every number: compare layouts of one run)")
-    rows = []
-    floor = None
-    with tempfile.TemporaryDirectory(prefix="lff-bench-") as tmp:
-        if not a.no_floor:
-            print("  running the rclpy floor (bench_rclpy_floor.py) ...", flush=True)
-            floor = run_floor(a.duration, domain, Path(tmp))
-        for name in layouts:
-            print(f"  running {name} ...", flush=True)
-            rows.append(run_layout(name, a.duration, domain, Path(tmp), not a.no_probe))
-    print_table(rows)
-    ratios: list[dict[str, Any]] = []
-    if floor is not None:
-        print(f"\nrclpy floor (same run): worst timer late {100 * floor['late_fraction']:.3f} %, "
-              f"slowest {floor['rate_hz_min']:.1f} Hz, {floor['cpu_cores']:.2f} cores")
-        print("targets (issue 15), as ratios to the floor of this run:")
-        for t in ratio_report(rows, floor):
+    if a.rounds < 1:
+        ap.error("--rounds must be >= 1")
+    rounds: list[dict[str, Any]] = []
+    for k in range(a.rounds):
+        if a.rounds > 1:
+            print(f"round {k + 1} of {a.rounds} (load average {os.getloadavg()[0]:.2f})", flush=True)
+        rows = []
+        floor = None
+        with tempfile.TemporaryDirectory(prefix="lff-bench-") as tmp:
+            if not a.no_floor:
+                print("  running the rclpy floor (bench_rclpy_floor.py) ...", flush=True)
+                floor = run_floor(a.duration, domain, Path(tmp))
+            for name in layouts:
+                print(f"  running {name} ...", flush=True)
+                rows.append(run_layout(name, a.duration, domain, Path(tmp), not a.no_probe))
+        print_table(rows)
+        ratios: list[dict[str, Any]] = []
+        if floor is not None:
+            print(f"\nrclpy floor (same run): worst timer late {100 * floor['late_fraction']:.3f} %, "
+                  f"slowest {floor['rate_hz_min']:.1f} Hz, {floor['cpu_cores']:.2f} cores")
+            print("targets (issue 15), as ratios to the floor of this run:")
+            for t in ratio_report(rows, floor):
+                flag = {True: "PASS", False: "MISS", None: "    "}[t["pass"]]
+                print(f"  [{flag}] {t['target']:55s} {str(t['value']):>8s}   {t['limit']}")
+                ratios.append(t)
+        rounds.append({"floor": floor, "ratios": ratios, "rows": rows})
+    median_ratios = _median_ratios([r["ratios"] for r in rounds]) if a.rounds > 1 else []
+    if median_ratios:
+        print(f"\ntargets (issue 15), median over {a.rounds} rounds (each round's ratios to its own floor):")
+        for t in median_ratios:
             flag = {True: "PASS", False: "MISS", None: "    "}[t["pass"]]
-            print(f"  [{flag}] {t['target']:55s} {str(t['value']):>8s}   {t['limit']}")
-            ratios.append(t)
+            print(f"  [{flag}] {t['target']:55s} {str(t['value']):>8s}   {t['limit']}   rounds: {t['rounds']}")
     default = next((r for r in rows if r["layout"] == "compose" and "error" not in r), None)
     failed = False
     if default is not None:
@@ -442,8 +479,8 @@ def main() -> int:
             print(f"  [{'PASS' if ok else 'MISS'}] {label:45s} {value}")
         default["targets"] = [{"target": t, "pass": ok, "value": v} for t, ok, v in check_targets(default)]
     a.out.parent.mkdir(parents=True, exist_ok=True)
-    a.out.write_text(json.dumps({"duration_s": a.duration, "floor": floor, "ratios": ratios, "rows": rows},
-                                indent=2, default=str) + "\n")
+    a.out.write_text(json.dumps({"duration_s": a.duration, "floor": floor, "ratios": ratios, "rows": rows,
+                                 "rounds": rounds, "median_ratios": median_ratios}, indent=2, default=str) + "\n")
     print(f"\nwritten {a.out}")
     if any("error" in r for r in rows):
         return 1
