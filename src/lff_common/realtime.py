@@ -10,14 +10,16 @@ How real-time Linux wants it, and what was measured here (issue 15, docs/bringup
   (:func:`make_receive_threads_realtime`), so inputs from other processes are not left waiting.
   Promoting the whole process before rclpy starts, as lff did before, also made every child forked
   from it SCHED_FIFO: the recorder's drain loop then ran at the control loop's own priority, and a
-  FIFO thread is never preempted by one of equal priority (tick gaps of 70 ms in ``main-job+rt``).
+  FIFO thread is never preempted by one of equal priority (tick gaps of 70 ms in a recorded run at
+  FIFO 50).
 - Children started from a real-time thread are reset to SCHED_OTHER (:func:`reset_child_scheduling`,
   as a ``preexec_fn``), at a positive nice for a bulk writer.
 - RT throttling: the kernel lets real-time tasks use ``sched_rt_runtime_us`` of every
   ``sched_rt_period_us`` (950 ms of 1 s here) and then stops them for the rest of the period: a FIFO
-  thread that never sleeps would stall 50 ms a second. The control thread sleeps between ticks (about
-  0.3 of a core per node), far from the limit; :func:`rt_throttling` reads the limit so the summary
-  can say how close a run came.
+  thread that never sleeps would stall 50 ms a second. The composed control thread sleeps between
+  ticks and uses 0.7-0.8 of one core, below the limit but not far from it on a loaded machine, where the
+  same work takes longer; :func:`rt_throttling` reads the limit so the summary records the budget a
+  run had.
 """
 
 from __future__ import annotations

@@ -93,9 +93,10 @@ def parse_args(argv: Sequence[str] | None) -> tuple[argparse.Namespace, list[str
                    help="executor of the node(s): EventsExecutor (default) or SingleThreadedExecutor (comparison)")
     p.add_argument("--summary", type=Path, default=None, help=f"summary.json path when not recording (default {DEFAULT_SUMMARY})")
     p.add_argument("--rt-priority", default="auto", metavar="N|auto",
-                   help="SCHED_FIFO priority N (1..99) for the nodes' control threads only (set after rclpy is "
-                        "initialised, DDS threads stay SCHED_OTHER; needs root, CAP_SYS_NICE or ulimit -r); "
-                        "0 = normal scheduling; auto (default) = 50 where the machine permits it, else 0")
+                   help="SCHED_FIFO priority N (1..99) for the nodes' control threads only, set once the nodes "
+                        "exist (the DDS receive threads one below, the other DDS threads SCHED_OTHER; needs root, "
+                        "CAP_SYS_NICE or ulimit -r); 0 = normal scheduling; auto (default) = 50 where the machine "
+                        "permits it, else 0")
     p.add_argument("--match-timeout", type=float, default=30.0, help="bound of the wait for all peers [s]")
     p.add_argument("--input-timeout", type=float, default=5.0, help="hardware: bound of the wait for each driver input [s]")
     p.add_argument("--no-metrics", action="store_true", help="do not collect traces (no RMSE in the summary)")

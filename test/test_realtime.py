@@ -1,0 +1,140 @@
+"""lff_common.realtime, without ROS: which thread gets SCHED_FIFO, what a child and an inherited policy
+are reset to, and what the summary reports (issue 15)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import threading
+
+import pytest
+
+from lff_common import realtime as R
+
+
+def _fifo_permitted() -> bool:
+    ok, _why = R.rt_permitted(1)
+    return ok
+
+
+needs_fifo = pytest.mark.skipif(not _fifo_permitted(), reason="SCHED_FIFO not permitted here")
+
+
+def _in_thread(fn):  # run fn on a fresh thread (its policy dies with it), return its result or raise
+    out: dict = {}
+
+    def body() -> None:
+        try:
+            out["value"] = fn()
+        except BaseException as exc:  # noqa: BLE001  (re-raised in the caller)
+            out["error"] = exc
+
+    t = threading.Thread(target=body)
+    t.start()
+    t.join(10.0)
+    if "error" in out:
+        raise out["error"]
+    return out["value"]
+
+
+@pytest.mark.parametrize("priority", [0, 100, -1])
+def test_out_of_range_priority_is_an_error(priority: int) -> None:
+    with pytest.raises(R.RealtimeError, match="1..99"):
+        R.make_control_thread_realtime(priority)
+    with pytest.raises(R.RealtimeError, match="1..99"):
+        R.rt_permitted(priority)
+
+
+def test_rt_permitted_leaves_the_caller_unchanged() -> None:
+    before = (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority)
+    ok, why = R.rt_permitted(10)
+    assert isinstance(ok, bool) and ("permitted" in why)
+    assert (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority) == before
+
+
+@needs_fifo
+def test_only_the_calling_thread_and_its_later_threads_become_fifo() -> None:
+    other_ready = threading.Event()
+    stop = threading.Event()
+    other_tid: list[int] = []
+
+    def other() -> None:  # exists before the promotion: keeps its policy
+        other_tid.append(threading.get_native_id())
+        other_ready.set()
+        stop.wait(10.0)
+
+    t_other = threading.Thread(target=other)
+    t_other.start()
+    other_ready.wait(5.0)
+
+    def control() -> tuple[dict, int, int, int]:
+        rep = R.make_control_thread_realtime(20)
+        child_policy: list[int] = []
+        c = threading.Thread(target=lambda: child_policy.append(os.sched_getscheduler(0)))
+        c.start()
+        c.join(5.0)
+        return rep, os.sched_getscheduler(0), child_policy[0], os.sched_getscheduler(other_tid[0])
+
+    try:
+        rep, mine, child, theirs = _in_thread(control)
+    finally:
+        stop.set()
+        t_other.join(5.0)
+    assert rep["policy"] == "SCHED_FIFO" and rep["priority"] == 20
+    assert mine == os.SCHED_FIFO and child == os.SCHED_FIFO
+    assert theirs == os.SCHED_OTHER
+    assert os.sched_getscheduler(0) == os.SCHED_OTHER  # the test's own thread untouched
+
+
+@needs_fifo
+def test_inherited_realtime_is_reset_and_reported() -> None:
+    def body() -> tuple[str | None, int, str | None]:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(7))
+        was = R.reset_inherited_realtime()
+        return was, os.sched_getscheduler(0), R.reset_inherited_realtime()
+
+    was, now, again = _in_thread(body)
+    assert was == "SCHED_FIFO 7"
+    assert now == os.SCHED_OTHER
+    assert again is None  # nothing to reset the second time
+
+
+@needs_fifo
+def test_a_child_of_a_fifo_thread_runs_sched_other_at_the_given_nice() -> None:
+    code = "import os; print(os.sched_getscheduler(0), os.getpriority(os.PRIO_PROCESS, 0))"
+
+    def body() -> str:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(5))
+        plain = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=30).stdout
+        reset = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=30,
+                               preexec_fn=lambda: R.reset_child_scheduling(10)).stdout  # noqa: PLW1509
+        return plain + "|" + reset
+
+    plain, reset = _in_thread(body).split("|")
+    assert int(plain.split()[0]) == os.SCHED_FIFO  # what lff used to hand its recorder
+    policy, nice = (int(x) for x in reset.split())
+    assert policy == os.SCHED_OTHER and nice == 10
+
+
+def test_thread_policies_lists_this_thread() -> None:
+    rows = R.thread_policies()
+    me = [r for r in rows if r["tid"] == threading.get_native_id()]
+    assert me and me[0]["policy"] == "SCHED_OTHER" and me[0]["priority"] == 0
+    assert {"tid", "name", "policy", "priority"} <= set(me[0])
+
+
+@pytest.mark.parametrize("name, receive", [
+    ("dds.udp.7411", True), ("dds.shm.7000", True), ("dds.shm.wdog", False), ("dds.ev.0", False),
+    ("dds.asyn.0.0", False), ("python", False), ("dds.udp.", False),
+])
+def test_receive_threads_are_the_transport_ports(name: str, receive: bool) -> None:
+    assert bool(R._RECEIVE_THREAD.match(name)) is receive
+
+
+def test_rt_throttling_reads_the_kernel_budget() -> None:
+    b = R.rt_throttling()
+    assert set(b) == {"runtime_us", "period_us", "share"}
+    if b["period_us"] is not None:  # Linux
+        assert b["period_us"] > 0
+        assert b["share"] is None or 0.0 <= b["share"] <= 1.0
