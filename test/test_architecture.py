@@ -13,8 +13,8 @@ sub-package granularity:
 4. The ROS-free modules (:data:`ROS_FREE`; a package entry covers everything under it) import no ROS
    package (:func:`is_ros`) and only lff modules that are ROS-free themselves, transitively (the parent
    packages a module import runs included).
-5. Nothing that ``lff_bringup.offline`` imports, directly or transitively, is under
-   ``lff_bringup.{bringup, bag, params, net}``.
+5. Nothing that ``lff_bringup.offline`` or the tuning cores (:data:`OFFLINE_LIKE`) import, directly or
+   transitively, is under ``lff_bringup.{bringup, bag, params, net}``.
 6. ``lff_bringup.bringup`` imports, of ``lff_bringup``, only ``config``, ``offline``, ``bag`` and itself.
 7. Nothing outside ``lff_bringup.net`` imports ``lff_bringup.net``.
 
@@ -55,9 +55,12 @@ ROS_FREE = (
     "lff_channel.params",
     "lff_bringup.config",
     "lff_bringup.offline",
+    "lff_bringup.tuning.identify",
 )
 
 OFFLINE = "lff_bringup.offline"
+# ROS-free modules that, like the offline simulation, must not depend on bringup, bag, params or net
+OFFLINE_LIKE = (OFFLINE, "lff_bringup.tuning.identify")
 OFFLINE_FORBIDDEN = ("lff_bringup.bringup", "lff_bringup.bag", "lff_bringup.params", "lff_bringup.net")
 BRINGUP = "lff_bringup.bringup"
 BRINGUP_MAY_IMPORT = ("lff_bringup.config", "lff_bringup.offline", "lff_bringup.bag", "lff_bringup.bringup")
@@ -296,7 +299,7 @@ def check_offline(modules: Mapping[str, Module]) -> list[str]:
     def forbidden(name: str) -> bool:
         return any(under(name, f) for f in OFFLINE_FORBIDDEN)
 
-    roots = sorted(m for m in modules if under(m, OFFLINE))
+    roots = sorted(m for m in modules if any(under(m, r) for r in OFFLINE_LIKE))
     return _edges_reached(modules, roots, lambda imp: forbidden(known(modules, imp.name) or imp.name),
                           f"must not depend on {', '.join(OFFLINE_FORBIDDEN)}",
                           skip=forbidden)  # inside a forbidden module: reported at the edge into it
