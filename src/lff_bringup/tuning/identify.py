@@ -38,7 +38,7 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -84,7 +84,8 @@ class DeviceRecording:
     ``t`` [s] start of the step, ``v`` [m/s] velocity at its start, ``v_next`` [m/s] at its end, ``u`` [N]
     the command applied over it, ``f_meas`` [N] the handle sensor's reading of the interaction force over it
     (bias and noise included). Optional ``f_e`` [N]: the environment force (received), for contact.
-    ``u_limit_N`` / ``f_limit_N``: the command bound and the F/T saturation (inf: unknown)."""
+    ``u_limit_N`` / ``f_limit_N``: the command bound and the F/T saturation (inf: unknown). ``excluded``:
+    further per-sample reasons to drop a window ({reason: mask}, e.g. the controller not active)."""
 
     t: FloatArray
     v: FloatArray
@@ -95,6 +96,7 @@ class DeviceRecording:
     label: str = ""
     u_limit_N: float = math.inf
     f_limit_N: float = math.inf
+    excluded: Mapping[str, NDArray[np.bool_]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         n = np.asarray(self.t).shape
@@ -108,7 +110,8 @@ class DeviceRecording:
     @classmethod
     def from_ticks(cls, t: FloatArray, f_h: FloatArray, v: FloatArray, u: FloatArray, *,
                    f_e: FloatArray | None = None, label: str = "", u_limit_N: float = math.inf,
-                   f_limit_N: float = math.inf) -> DeviceRecording:
+                   f_limit_N: float = math.inf,
+                   excluded: Mapping[str, NDArray[np.bool_]] | None = None) -> DeviceRecording:
         """From per-tick samples as the master controller logs them (``MasterState``, or the lockstep's
         series): F_h and V sensed at the start of tick k, u sent at tick k. Step k then runs from V_k to
         V_{k+1} under u_k, and its interaction force is the sample of tick k + 1; the last tick is dropped."""
@@ -116,7 +119,8 @@ class DeviceRecording:
         if t.size < 2:
             raise IdentificationError(f"{label or 'recording'}: {t.size} samples, need at least 2")
         fe = None if f_e is None else np.asarray(f_e, dtype=np.float64)[:-1]
-        return cls(t[:-1], v[:-1], v[1:], u[:-1], f_h[1:], fe, label, u_limit_N, f_limit_N)
+        ex = {k: np.asarray(m, dtype=bool)[:-1] for k, m in (excluded or {}).items()}
+        return cls(t[:-1], v[:-1], v[1:], u[:-1], f_h[1:], fe, label, u_limit_N, f_limit_N, ex)
 
     @property
     def duration_s(self) -> float:
@@ -251,6 +255,11 @@ def _flags(rec: DeviceRecording, opts: IdentifyOptions, dt: float) -> dict[str, 
         with np.errstate(invalid="ignore"):
             raw = np.abs(rec.f_e) > opts.contact_threshold_N
         flags["contact"] = _dilate(raw, round(opts.contact_hold_s / dt))
+    for name, mask in rec.excluded.items():
+        m = np.asarray(mask, dtype=bool)
+        if m.shape != rec.t.shape:
+            raise IdentificationError(f"{rec.label or 'recording'}: excluded[{name!r}] has shape {m.shape}, t has {rec.t.shape}")
+        flags[name] = m
     return flags
 
 
