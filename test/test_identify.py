@@ -117,16 +117,26 @@ def test_simulate_velocity_matches_the_model() -> None:
 def test_segments_report_why_they_were_dropped() -> None:
     rec = _synthetic(4.0, 2.0, 2.0, duration_s=20.0)
     v, v_next, f, u = rec.v.copy(), rec.v_next.copy(), rec.f_meas.copy(), rec.u.copy()
-    f[1000] = np.nan                            # window 0: non-finite
-    u[3000:3010] = 60.0                         # window 1: saturated command
+    f[1000] = np.nan                            # t = 1.0 s: non-finite
+    u[3000:3010] = 60.0                         # 3.0 s: saturated command
     f_e = np.zeros_like(f)
-    f_e[5200:5300] = 8.0                        # window 2: contact
-    v[6000:8000] = 0.0                          # window 3: no motion
-    v_next[6000:8000] = 0.0
+    f_e[5200:5300] = 8.0                        # 5.2 s: contact (dilated by 0.1 s)
+    v[11000:16000] = 0.0                        # 11-16 s: no motion
+    v_next[11000:16000] = 0.0
     bad = DeviceRecording(rec.t, v, v_next, u, f, f_e=f_e, u_limit_N=60.0, f_limit_N=100.0, label="bad")
     segs = select_segments([bad], IdentifyOptions(segment_s=2.0))
-    assert [s.reason.split(":")[0] for s in segs[:4]] == ["non-finite", "saturation", "contact", "no motion"]
-    assert all(s.use in ("fit", "validation") for s in segs[4:])
+    dropped = [(s.reason.split(":")[0], s.start, s.stop) for s in segs if s.use == "dropped"]
+    assert ("non-finite", 1000, 1001) in dropped
+    assert ("saturation", 3000, 3010) in dropped
+    assert ("contact", 5100, 5400) in dropped
+    assert any(r == "no motion" and a >= 11000 and b <= 16000 for r, a, b in dropped), dropped
+    # segments tile the recording in order, and the flagged samples are in no used segment
+    assert [s.start for s in segs[1:]] == [s.stop for s in segs[:-1]] and segs[-1].stop == rec.t.size
+    used = np.zeros(rec.t.size, dtype=bool)
+    for s in segs:
+        if s.use != "dropped":
+            used[s.start:s.stop] = True
+    assert not used[[1000, 3005, 5250, 13000]].any() and used.sum() > 10_000
     res = identify([bad])
     assert res.value("mass_kg") == pytest.approx(4.0, rel=0.05)
 

@@ -12,7 +12,7 @@ import pytest
 pytest.importorskip("mcap")
 pytest.importorskip("rosbags")
 
-from lff_bringup.bag.analyze import write_run_bag  # noqa: E402
+import yaml  # noqa: E402
 from lff_bringup.config import load_config_file, resolve_graph  # noqa: E402
 from lff_bringup.offline.lockstep import run_lockstep  # noqa: E402
 from lff_bringup.tuning.identify_cli import main, split_ros_args  # noqa: E402
@@ -27,10 +27,46 @@ def run() -> tuple[dict, dict]:
     return r.series, values
 
 
-def _bag(path: Path, series: dict, values: dict, n: int | None = None, **changes: np.ndarray) -> Path:
+def _bag(path: Path, series: dict, values: dict, n: int | None = None, *, skip: tuple[str, ...] = (),
+         **changes: np.ndarray) -> Path:
+    """The device's topics of a lockstep run as the graph publishes them: per tick k the F/T sample (stamped
+    t_k) and the twist, then the controller's command for that tick (log time 0.1 ms later), the parameter
+    snapshot first."""
+    from rosbags.typesys import Stores, get_typestore
+
+    from lff_bringup.bag import BagWriter, qos_dict
+    from lff_bringup.bag.analyze import _nest
+
     s = {k: (v[:n] if n else v).copy() for k, v in series.items()}
     s.update(changes)
-    return write_run_bag(path, s, values, compression="none")
+    store = get_typestore(Stores.ROS2_JAZZY)
+    T = store.types
+    Time, Header, Wrench, WS, Vec, Twist, String = (T[k] for k in (
+        "builtin_interfaces/msg/Time", "std_msgs/msg/Header", "geometry_msgs/msg/Wrench",
+        "geometry_msgs/msg/WrenchStamped", "geometry_msgs/msg/Vector3", "geometry_msgs/msg/Twist", "std_msgs/msg/String"))
+    zero = Vec(0.0, 0.0, 0.0)
+    qos = [qos_dict(reliability=1, durability=2)]
+    w = BagWriter(path, compression="none")
+    ids = {t: w.add_topic(t, typ, offered_qos_profiles=qos) for t, typ in (
+        ("/lff/master/ft_wrench", "geometry_msgs/msg/WrenchStamped"), ("/lff/master/device_twist", "geometry_msgs/msg/Twist"),
+        ("/lff/master/force_command", "geometry_msgs/msg/WrenchStamped"), ("/lff/recorder/parameters", "std_msgs/msg/String"))
+        if t not in skip}
+    t0 = 1_700_000_000_000_000_000
+    doc = {f"/{node}": {"ros__parameters": _nest(dict(v))} for node, v in values.items()}
+    w.write(ids["/lff/recorder/parameters"], t0 - 1_000_000,
+            bytes(store.serialize_cdr(String(yaml.safe_dump(doc)), "std_msgs/msg/String")))
+    for k in range(s["t"].size):
+        tk = t0 + int(round(s["t"][k] * 1e9))
+        hdr = Header(Time(tk // 1_000_000_000, tk % 1_000_000_000), "lff_handle_ft")
+        ws = WS(hdr, Wrench(Vec(float(s["f_h"][k]), 0.0, 0.0), zero))
+        w.write(ids["/lff/master/ft_wrench"], tk, bytes(store.serialize_cdr(ws, "geometry_msgs/msg/WrenchStamped")))
+        if "/lff/master/device_twist" in ids:
+            tw = Twist(Vec(float(s["v_m"][k]), 0.0, 0.0), zero)
+            w.write(ids["/lff/master/device_twist"], tk + 10_000, bytes(store.serialize_cdr(tw, "geometry_msgs/msg/Twist")))
+        cmd = WS(hdr, Wrench(Vec(float(s["force_command"][k]), 0.0, 0.0), zero))
+        w.write(ids["/lff/master/force_command"], tk + 100_000, bytes(store.serialize_cdr(cmd, "geometry_msgs/msg/WrenchStamped")))
+    w.close()
+    return path
 
 
 def test_identify_writes_json_yaml_and_plot(run: tuple[dict, dict], tmp_path: Path, capsys) -> None:
@@ -57,10 +93,13 @@ def test_identify_writes_json_yaml_and_plot(run: tuple[dict, dict], tmp_path: Pa
 
 def test_missing_topic_is_named(run: tuple[dict, dict], tmp_path: Path, capsys) -> None:
     series, values = run
-    bag = _bag(tmp_path / "bag", series, values, n=3000)
-    assert main([str(bag), "--out", str(tmp_path / "o"), "--ros-args", "-r", "/lff/master/state:=/elsewhere"]) == 2
+    bag = _bag(tmp_path / "bag", series, values, n=3000, skip=("/lff/master/device_twist",))
+    assert main([str(bag), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
-    assert "/elsewhere" in err and "missing" in err and "/lff/slave/state" in err  # what is there, too
+    assert "/lff/master/device_twist" in err and "missing" in err and "/lff/master/ft_wrench" in err  # what is there
+    bag2 = _bag(tmp_path / "bag2", series, values, n=3000)
+    assert main([str(bag2), "--out", str(tmp_path / "o"), "--ros-args", "-r", "/lff/master/ft_wrench:=/hw/ft"]) == 2
+    assert "/hw/ft" in capsys.readouterr().err
 
 
 def test_not_a_bag(tmp_path: Path, capsys) -> None:

@@ -21,7 +21,8 @@ Filtering: every column (y and each regressor) goes through the same zero-phase 
 difference puts on a above the cutoff, far above the operator's motion (< 1 Hz). The filtered columns are
 decimated to ~4x the cutoff, so neighbouring rows are nearly independent.
 
-Segments (:func:`select_segments`): the recording is cut into windows of ``segment_s`` at gaps in time;
+Segments (:func:`select_segments`): the recording is cut into windows of ``segment_s`` at gaps in time
+(late ticks shorter than ``max_gap_s`` are resampled onto a uniform grid instead);
 a window is dropped, with its reason, when it holds non-finite samples, a saturated command or F/T sample,
 contact (|F_e| above a threshold, dilated), too little motion (RMS velocity below ``v_min_m_s``) or is
 shorter than ``min_segment_s``. Every ``holdout_every``-th kept window is held out for validation.
@@ -135,7 +136,9 @@ class IdentifyOptions:
     |F_e| above the threshold, dilated by the hold on both sides, is contact; saturation_fraction: |u| or
     |F_meas| at or above this fraction of its bound is saturated; holdout_every: every n-th kept window is
     held out (0: none); v_smooth_m_s: fixed Coulomb smoothing velocity [m/s] (None: fitted within
-    ``v_smooth_bounds_m_s``); confidence: of the intervals; hac_lags: Newey-West lags (decimated rows)."""
+    ``v_smooth_bounds_m_s``); confidence: of the intervals; hac_lags: Newey-West lags (decimated rows);
+    max_gap_s: a longer step between samples splits the recording (shorter late ticks, as on a loaded live
+    graph, are resampled: each window is interpolated onto a uniform grid at the median period)."""
 
     cutoff_hz: float = 8.0
     filter_order: int = 4
@@ -151,6 +154,7 @@ class IdentifyOptions:
     v_smooth_bounds_m_s: tuple[float, float] = (1e-4, 0.05)
     confidence: float = 0.95
     hac_lags: int = 4
+    max_gap_s: float = 0.05
 
     def __post_init__(self) -> None:
         if not (self.cutoff_hz > 0 and self.segment_s > 0 and 0 < self.min_segment_s <= self.segment_s):
@@ -272,7 +276,11 @@ def _median_dt(rec: DeviceRecording) -> float:
 
 
 def select_segments(recordings: Sequence[DeviceRecording], opts: IdentifyOptions = IdentifyOptions()) -> list[Segment]:
-    """Windows of every recording with their use (fit / validation / dropped) and the reason of a drop."""
+    """Segments of every recording in time order, with their use (fit / validation / dropped) and the
+    reason of a drop. Flagged samples (non-finite, saturation, contact, ``excluded``) form dropped stretches
+    named by their first reason, and cut the rest, like gaps in time, into runs; each run is split into
+    windows of ``segment_s`` (a tail shorter than ``min_segment_s`` joins the window before it), and a window
+    is dropped when it is too short or has no motion."""
     out: list[Segment] = []
     kept = 0
     for ri, rec in enumerate(recordings):
@@ -281,29 +289,37 @@ def select_segments(recordings: Sequence[DeviceRecording], opts: IdentifyOptions
             continue
         dt = _median_dt(rec)
         flags = _flags(rec, opts, dt)
-        # contiguous runs between gaps in time (> 1.5 nominal periods, or non-increasing)
+        names = list(flags)
+        cls = np.full(rec.t.size, -1, dtype=np.int64)  # first reason of each sample, -1: usable
+        for i, name in enumerate(names):
+            cls[(cls < 0) & flags[name]] = i
         with np.errstate(invalid="ignore"):
             steps = np.diff(rec.t)
-        breaks = np.flatnonzero(~((steps > 0.5 * dt) & (steps < 1.5 * dt))) + 1
-        bounds = np.concatenate(([0], breaks, [rec.t.size]))
+        gap = ~((steps > 0.0) & (steps <= max(opts.max_gap_s, 1.5 * dt)))
+        cut = np.flatnonzero(gap | (cls[1:] != cls[:-1])) + 1
+        bounds = np.concatenate(([0], cut, [rec.t.size]))
         win = max(1, round(opts.segment_s / dt))
         min_n = round(opts.min_segment_s / dt)
-        for a, b in itertools.pairwise(bounds):
-            edges = list(range(int(a), int(b), win)) + [int(b)]
+        for a, b in itertools.pairwise(bounds.tolist()):
+            if cls[a] >= 0:
+                prev = out[-1] if out else None
+                reason = names[int(cls[a])]
+                if prev is not None and prev.recording == ri and prev.stop == a and prev.reason.startswith(reason + ":"):
+                    a = prev.start  # one stretch across a gap in time
+                    out.pop()
+                out.append(Segment(ri, rec.label, a, b, float(rec.t[a]), float(rec.t[b - 1]) + dt, "dropped",
+                                   f"{reason}: {b - a} samples"))
+                continue
+            edges = [*range(a, b, win), b]
             if len(edges) > 2 and edges[-1] - edges[-2] < min_n:
                 del edges[-2]  # fold a too-short tail into the window before it
             for s, e in itertools.pairwise(edges):
                 t0, t1 = float(rec.t[s]), float(rec.t[e - 1]) + dt
+                v_rms = float(np.sqrt(np.mean(rec.v[s:e] ** 2)))
                 reason = ""
-                for name, m in flags.items():
-                    cnt = int(np.count_nonzero(m[s:e]))
-                    if cnt:
-                        reason = f"{name}: {cnt} of {e - s} samples"
-                        break
-                v_rms = float(np.sqrt(np.nanmean(rec.v[s:e] ** 2))) if e > s else 0.0
-                if not reason and e - s < min_n:
-                    reason = f"too short: {(e - s) * dt:.2f} s < {opts.min_segment_s:g} s"
-                if not reason and not v_rms >= opts.v_min_m_s:
+                if t1 - t0 < opts.min_segment_s - 0.5 * dt or e - s < 0.5 * min_n:
+                    reason = f"too short: {t1 - t0:.2f} s < {opts.min_segment_s:g} s"
+                elif not v_rms >= opts.v_min_m_s:
                     reason = f"no motion: RMS velocity {v_rms:.4f} m/s < {opts.v_min_m_s:g} m/s"
                 if reason:
                     out.append(Segment(ri, rec.label, s, e, t0, t1, "dropped", reason, v_rms))
@@ -334,6 +350,11 @@ def _prepare(rec: DeviceRecording, seg: Segment, opts: IdentifyOptions, dt: floa
     t_step = np.diff(np.concatenate((rec.t[sl], [rec.t[seg.stop - 1] + dt])))
     acc = (rec.v_next[sl] - rec.v[sl]) / np.where(t_step > 0, t_step, dt)
     y = rec.f_meas[sl] + rec.u[sl]
+    v = rec.v[sl]
+    if np.max(np.abs(t_step - dt)) > 1e-3 * dt:  # late ticks: onto a uniform grid (a_k is the step's mean)
+        t = rec.t[sl]
+        grid = t[0] + dt * np.arange(max(2, int((t[-1] - t[0]) / dt) + 1))
+        y, acc, v = (np.interp(grid, t, c) for c in (y, acc, v))
     fs = 1.0 / dt
     if opts.cutoff_hz >= 0.5 * fs:
         raise IdentificationError(f"cutoff_hz {opts.cutoff_hz:g} Hz must be below the Nyquist rate {0.5 * fs:g} Hz")
@@ -344,7 +365,7 @@ def _prepare(rec: DeviceRecording, seg: Segment, opts: IdentifyOptions, dt: floa
     def f(x: FloatArray) -> FloatArray:
         return _decimate(signal.sosfiltfilt(sos, x), q, trim)
 
-    return _Window(f(y), f(acc), f(rec.v[sl]), f(np.ones(y.size)), rec.v[sl].copy(), sos, q, trim)
+    return _Window(f(y), f(acc), f(v), f(np.ones(y.size)), np.array(v, dtype=np.float64), sos, q, trim)
 
 
 def _decimate(x: FloatArray, q: int, trim: int) -> FloatArray:

@@ -1,11 +1,13 @@
 """``lff-identify BAG [BAG ...] [--out DIR] [--ros-args -r /lff/master/state:=/other]``: the device model of
 eq. 6 (M, B, Coulomb friction, F/T sensor bias) from recorded bags, sim or hardware.
 
-Reads, per bag (:class:`lff_bringup.bag.BagReader`), the master controller's ``/lff/master/state``
-(``lff_interfaces/MasterState``: per tick the handle force F_h it read, the device velocity V_m, the force
-command it sent and the received F_e, all under one stamp) and, when recorded, the recorder's parameter
-snapshot ``/lff/recorder/parameters`` (the command bound ``limits.force`` and the F/T saturation
-``ft.saturation`` for the saturation check, and, in sim, the device the sim ran, reported for comparison).
+Reads, per bag (:class:`lff_bringup.bag.BagReader`), what the device saw: the handle F/T
+``/lff/master/ft_wrench`` (stamped by the device), its velocity ``/lff/master/device_twist`` and the force
+command it applied ``/lff/master/force_command`` (:func:`load_recording` puts them on the device's own
+timeline, so late controller ticks do not bend it); when recorded, the received F_e of
+``/lff/master/state`` for the contact check and the recorder's parameter snapshot
+``/lff/recorder/parameters`` (the command bound ``limits.force`` and the F/T saturation ``ft.saturation``
+for the saturation check, and, in sim, the device the sim ran, reported for comparison).
 Fits with :func:`lff_bringup.tuning.identify.identify` and writes to ``DIR`` (default ``identify``):
 
 - ``identify.json``: estimates with 95 % intervals, fit quality, validation on held-out segments, the
@@ -44,10 +46,21 @@ from .identify import (
     identify,
 )
 
-__all__ = ["TOPICS", "BadBag", "load_recording", "main", "split_ros_args"]
+__all__ = ["REQUIRED", "TOPICS", "BadBag", "load_recording", "main", "split_ros_args"]
 
-TOPICS = {"master_state": "/lff/master/state", "parameters": "/lff/recorder/parameters"}
-STATE_FIELDS = ("f_h", "velocity", "force_command", "f_e")
+TOPICS = {
+    "ft_wrench": "/lff/master/ft_wrench",
+    "device_twist": "/lff/master/device_twist",
+    "force_command": "/lff/master/force_command",
+    "master_state": "/lff/master/state",
+    "parameters": "/lff/recorder/parameters",
+}
+REQUIRED = {
+    "ft_wrench": "geometry_msgs/WrenchStamped: the handle F/T, stamped by the device",
+    "device_twist": "geometry_msgs/Twist: the device velocity",
+    "force_command": "geometry_msgs/WrenchStamped: the force command the device applies",
+}
+_AXES = ("x", "y", "z")
 
 
 class BadBag(IdentificationError):
@@ -79,56 +92,87 @@ def split_ros_args(argv: Sequence[str]) -> tuple[list[str], dict[str, str], list
     return own, remaps, rest
 
 
+def _field(cols: Mapping[str, np.ndarray], name: str, bag: Any, topic: str) -> np.ndarray:
+    if name not in cols:
+        raise BadBag(f"{bag}: {topic} has no field {name} (fields: {', '.join(sorted(cols))})")
+    return np.asarray(cols[name], dtype=np.float64)
+
+
 def load_recording(bag: str | Path, *, topics: Mapping[str, str] = TOPICS, dof: int = 0,
                    label: str | None = None) -> tuple[DeviceRecording, dict[str, Any]]:
-    """One bag as a :class:`DeviceRecording` of axis ``dof`` and what was read (sources, recorded values)."""
+    """One bag as a :class:`DeviceRecording` of axis ``dof`` on the device's own timeline, and what was read.
+
+    Device tick j: its F/T stamp t_j, the F/T sample F_j and the velocity V_j (the twist it published in
+    the same tick, matched by log time). Step j runs from V_j to V_{j+1} under the newest force command the
+    device held at tick j + 1 (by log time; none yet, or older than the sim's ``command_timeout_s``: the
+    device applies 0, those steps are dropped), and its interaction force is F_{j+1}. F_e for the contact
+    check: the master's received F_e (``/lff/master/state``) when recorded."""
     name = label or Path(bag).resolve().name
     try:
         reader = BagReader(bag)
     except (BagError, OSError, ValueError) as exc:
         raise BadBag(f"{bag}: not a readable bag: {exc}") from exc
-    topic = topics["master_state"]
-    info = reader.topics.get(topic)
-    if info is None or int(info["count"]) == 0:
-        present = ", ".join(sorted(reader.topics)) or "none"
-        raise BadBag(f"{bag}: topic {topic} (lff_interfaces/MasterState: f_h, velocity, force_command, f_e) is "
-                     f"{'empty' if info is not None else 'missing'}; topics in the bag: {present} "
-                     f"(another name: --ros-args -r {TOPICS['master_state']}:=/yours)")
-    try:
-        cols = reader.arrays(topic)
-    except (BagError, KeyError, ValueError) as exc:
-        raise BadBag(f"{bag}: {topic} cannot be decoded: {exc}") from exc
-    missing = [f for f in STATE_FIELDS if f not in cols]
+    present = {t for t, info in reader.topics.items() if int(info["count"]) > 0}
+    missing = [f"{topics[r]} ({what})" for r, what in REQUIRED.items() if topics[r] not in present]
     if missing:
-        raise BadBag(f"{bag}: {topic} has no field(s) {', '.join(missing)} (is it lff_interfaces/MasterState?)")
-    ns = _stamp_ns(cols)
+        raise BadBag(f"{bag}: missing or empty topic(s) {'; '.join(missing)}; topics in the bag: "
+                     f"{', '.join(sorted(present)) or 'none'} (other names: --ros-args -r /lff/...:=/yours)")
+    try:
+        ft, tw, fc = (reader.arrays(topics[r]) for r in REQUIRED)
+    except (BagError, KeyError, ValueError) as exc:
+        raise BadBag(f"{bag}: a required topic cannot be decoded: {exc}") from exc
+    part, axis = ("force", _AXES[dof]) if dof < 3 else ("torque", _AXES[dof - 3])
+    f = _field(ft, f"wrench.{part}.{axis}", bag, topics["ft_wrench"])
+    v_tw = _field(tw, f"{'linear' if dof < 3 else 'angular'}.{axis}", bag, topics["device_twist"])
+    u_fc = _field(fc, f"wrench.{part}.{axis}", bag, topics["force_command"])
+    ns = _stamp_ns(ft)
     if ns is None:
-        raise BadBag(f"{bag}: {topic} messages carry no header stamps")
+        raise BadBag(f"{bag}: {topics['ft_wrench']} messages carry no header stamps")
+    ft_log = np.asarray(ft["log_time"], dtype=np.int64)
     order = np.argsort(ns, kind="stable")
-    t = (ns[order] - ns[order][0]).astype(np.float64) * 1e-9
-    series = {}
-    for f in STATE_FIELDS:
-        col = _dof(cols[f], dof)
-        assert col is not None
-        series[f] = col[order]
-    if np.all(np.isnan(series["f_h"])):
-        raise BadBag(f"{bag}: {topic} has no axis {dof} (n_dof smaller than {dof + 1}?)")
-    excluded: dict[str, np.ndarray] = {}
-    if "state" in cols:
-        state = np.asarray(cols["state"]).astype(str)[order]
-        excluded["controller not active"] = state != "active"
+    ns, f, ft_log = ns[order], f[order], ft_log[order]
+    # the twist of the same device tick: nearest by log time (published right after the F/T)
+    tw_log = np.asarray(tw["log_time"], dtype=np.int64)
+    o = np.argsort(tw_log, kind="stable")
+    tw_log, v_tw = tw_log[o], v_tw[o]
+    i = np.clip(np.searchsorted(tw_log, ft_log), 1, max(tw_log.size - 1, 1))
+    near = np.where(np.abs(tw_log[i - 1] - ft_log) <= np.abs(tw_log[np.minimum(i, tw_log.size - 1)] - ft_log), i - 1, i)
+    near = np.minimum(near, tw_log.size - 1)
+    v = np.where(np.abs(tw_log[near] - ft_log) <= 1_000_000, v_tw[near], np.nan)
+    # the command held at the next device tick
+    fc_log = np.asarray(fc["log_time"], dtype=np.int64)
+    o = np.argsort(fc_log, kind="stable")
+    fc_log, u_fc = fc_log[o], u_fc[o]
     values, node_names = _recorded_parameters(reader, topics["parameters"])
     mc, dv = values.get("master_controller", {}), values.get("master_device_sim", {})
+    timeout_ns = int(float(dv.get("command_timeout_s", 0.05)) * 1e9)
+    j = np.searchsorted(fc_log, ft_log[1:], side="right") - 1
+    has = j >= 0
+    jj = np.maximum(j, 0)
+    u = np.where(has, u_fc[jj], 0.0)
+    stale = ~has | (ft_log[1:] - fc_log[jj] > timeout_ns)
+    t = (ns - ns[0]).astype(np.float64) * 1e-9
+    f_e = None
+    ms_topic = topics["master_state"]
+    if ms_topic in present:
+        ms = reader.arrays(ms_topic)
+        ms_ns, fe = _stamp_ns(ms), _dof(ms.get("f_e"), dof)
+        if ms_ns is not None and fe is not None:
+            o = np.argsort(ms_ns, kind="stable")
+            f_e = np.interp(ns[:-1], ms_ns[o], fe[o], left=np.nan, right=np.nan)
+            f_e = np.where(np.isfinite(f_e), f_e, 0.0)  # outside the master's span: no contact known
     u_limit = float(mc.get("limits.force", math.inf))
     f_limit = float(mc.get("ft.saturation", math.inf))
-    rec = DeviceRecording.from_ticks(t, series["f_h"], series["velocity"], series["force_command"], f_e=series["f_e"],
-                                     label=name, u_limit_N=u_limit, f_limit_N=f_limit, excluded=excluded)
+    rec = DeviceRecording(t[:-1], v[:-1], v[1:], u, f[1:], f_e, name, u_limit, f_limit,
+                          {"no fresh force command": stale})
     sim = {k: dv[k] for k in ("device.mass", "device.damping", "device.coulomb", "device.coulomb_v_smooth",
                               "sensor.bias", "sensor.noise_std") if k in dv}
-    meta = {"bag": str(bag), "label": name, "topic": topic, "ticks": int(t.size), "duration_s": float(t[-1]),
+    meta = {"bag": str(bag), "label": name, "topics": {r: topics[r] for r in REQUIRED},
+            "contact_from": f"{ms_topic}:f_e" if f_e is not None else "not recorded (no contact check)",
+            "device_ticks": int(t.size), "duration_s": float(t[-1]) if t.size else 0.0,
+            "twist_matched_fraction": float(np.mean(np.isfinite(v))) if v.size else 0.0,
             "limits_force_N": u_limit, "ft_saturation_N": f_limit,
-            "parameters_recorded": sorted(node_names.values()), "recorded_device_sim": sim,
-            "controller_active_fraction": float(np.mean(~excluded["controller not active"])) if excluded else None}
+            "parameters_recorded": sorted(node_names.values()), "recorded_device_sim": sim}
     return rec, meta
 
 

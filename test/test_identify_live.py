@@ -1,0 +1,69 @@
+"""``lff-identify`` on bags recorded from the running sim graph (issue 13): three device settings with sensor
+noise and bias, recorded once per device (``lff-bringup --config ... --record``, the free-motion part of the
+trajectory), must give back M and B within 5 % and the Coulomb friction within 15 % of what the sim ran.
+
+Live timing: run under the shared lock, ``flock /tmp/lff-live.lock scripts/run_tests.sh test/test_identify_live.py``.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+pytest.importorskip("rclpy")
+pytest.importorskip("mcap")
+
+import fault_injector as fi  # noqa: E402
+from lff_bringup.config import load_config_file, resolve_graph  # noqa: E402
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+# M [kg], B [N s/m], Coulomb [N]; the sensor: white noise and bias [N]
+DEVICES = [(4.0, 2.0, 2.0), (8.0, 4.0, 3.0), (1.5, 0.5, 1.0)]
+NOISE_N, BIAS_N = 0.1, 0.4
+# the trajectory starts 1 s after the first command; its free-motion part (0.36 and 0.72 Hz) lasts 12.6 s
+DURATION_S = 15.0
+
+
+@pytest.fixture(scope="module", params=DEVICES, ids=lambda d: f"M{d[0]:g}-B{d[1]:g}-Fc{d[2]:g}")
+def recorded(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> tuple[tuple[float, ...], Path]:
+    mass, damping, coulomb = request.param
+    tmp = tmp_path_factory.mktemp(f"dev_{mass:g}_{damping:g}")
+    cfg = tmp / "device.yaml"
+    cfg.write_text(yaml.safe_dump({"master_device_sim": {"ros__parameters": {
+        "device": {"mass": mass, "damping": damping, "coulomb": coulomb},
+        "sensor": {"noise_std": NOISE_N, "bias": BIAS_N}}}}))
+    bag = tmp / "bag"
+    domain = fi.domain_id()
+    proc = subprocess.run([sys.executable, "-m", "lff_bringup.bringup", "--config", str(cfg), "--record", str(bag),
+                           "--duration", str(DURATION_S), "--quiet", "--domain-id", str(domain)],
+                          env=fi.graph_env(domain), cwd=tmp, capture_output=True, text=True, timeout=240)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return request.param, bag
+
+
+def test_live_bag_gives_back_the_device(recorded: tuple[tuple[float, ...], Path], tmp_path: Path) -> None:
+    (mass, damping, coulomb), bag = recorded
+    out = tmp_path / "id"
+    proc = subprocess.run([sys.executable, "-m", "lff_bringup.tuning.identify_cli", str(bag), "--out", str(out)],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    doc = json.loads((out / "identify.json").read_text())
+    est = {k: v["value"] for k, v in doc["estimates"].items()}
+    assert doc["bags"][0]["recorded_device_sim"]["device.mass"] == mass  # the bag says what the sim ran
+    assert est["mass_kg"] == pytest.approx(mass, rel=0.05), doc["estimates"]
+    assert est["damping_Ns_m"] == pytest.approx(damping, rel=0.05), doc["estimates"]
+    assert est["coulomb_N"] == pytest.approx(coulomb, rel=0.15), doc["estimates"]
+    assert est["sensor_bias_N"] == pytest.approx(BIAS_N, abs=0.1), doc["estimates"]
+    assert doc["segments"]["fit"] >= 3 and doc["validation"]["fit_percent"] > 80.0, doc["validation"]
+    # the rest before the trajectory and the pushes into the wall are dropped, with their reason
+    reasons = {s["reason"].split(":")[0] for s in doc["segments"]["list"] if s["use"] == "dropped"}
+    assert reasons & {"no motion", "controller not active", "contact"}, reasons
+    resolved = resolve_graph(load_config_file(out / "identify.yaml"))
+    assert resolved["master_controller"]["passivity.model_mass"] == pytest.approx(mass, rel=0.05)
+    assert resolved["master_device_sim"]["device.coulomb"] == pytest.approx(coulomb, rel=0.15)
