@@ -56,11 +56,13 @@ ROS_FREE = (
     "lff_bringup.config",
     "lff_bringup.offline",
     "lff_bringup.tuning.identify",
+    "lff_bringup.tuning.tune",
+    "lff_bringup.tuning.plots",
 )
 
 OFFLINE = "lff_bringup.offline"
 # ROS-free modules that, like the offline simulation, must not depend on bringup, bag, params or net
-OFFLINE_LIKE = (OFFLINE, "lff_bringup.tuning.identify")
+OFFLINE_LIKE = (OFFLINE, "lff_bringup.tuning.identify", "lff_bringup.tuning.tune", "lff_bringup.tuning.plots")
 OFFLINE_FORBIDDEN = ("lff_bringup.bringup", "lff_bringup.bag", "lff_bringup.params", "lff_bringup.net")
 BRINGUP = "lff_bringup.bringup"
 BRINGUP_MAY_IMPORT = ("lff_bringup.config", "lff_bringup.offline", "lff_bringup.bag", "lff_bringup.bringup")

@@ -53,6 +53,7 @@ TOPICS = {
     "device_twist": "/lff/master/device_twist",
     "force_command": "/lff/master/force_command",
     "master_state": "/lff/master/state",
+    "operator_target": "/lff/operator/target",
     "parameters": "/lff/recorder/parameters",
 }
 REQUIRED = {
@@ -105,8 +106,11 @@ def load_recording(bag: str | Path, *, topics: Mapping[str, str] = TOPICS, dof: 
     Device tick j: its F/T stamp t_j, the F/T sample F_j and the velocity V_j (the twist it published in
     the same tick, matched by log time). Step j runs from V_j to V_{j+1} under the newest force command the
     device held at tick j + 1 (by log time; none yet, or older than the sim's ``command_timeout_s``: the
-    device applies 0, those steps are dropped), and its interaction force is F_{j+1}. F_e for the contact
-    check: the master's received F_e (``/lff/master/state``) when recorded."""
+    device applies 0, those steps are dropped), and its interaction force is F_{j+1}. Time: in sim, the
+    operator target's ``trajectory_time`` of the same tick (the sim integrates one fixed step per timer
+    period that passed, so its clock is exact where wall stamps of a loaded machine are not; ticks before
+    the trajectory are dropped), else the F/T stamps. F_e for the contact check: the master's received F_e
+    (``/lff/master/state``) when recorded."""
     name = label or Path(bag).resolve().name
     try:
         reader = BagReader(bag)
@@ -152,6 +156,22 @@ def load_recording(bag: str | Path, *, topics: Mapping[str, str] = TOPICS, dof: 
     u = np.where(has, u_fc[jj], 0.0)
     stale = ~has | (ft_log[1:] - fc_log[jj] > timeout_ns)
     t = (ns - ns[0]).astype(np.float64) * 1e-9
+    time_base = f"{topics['ft_wrench']} header stamps"
+    excluded = {"no fresh force command": stale}
+    tg_topic = topics["operator_target"]
+    if tg_topic in present:  # sim: the device's own clock (ticks x dt), exact whatever the scheduling
+        tg = reader.arrays(tg_topic)
+        tg_ns, tt = _stamp_ns(tg), tg.get("trajectory_time")
+        if tg_ns is not None and tt is not None:
+            o = np.argsort(tg_ns, kind="stable")
+            tg_ns, tt = tg_ns[o], np.asarray(tt, dtype=np.float64)[o]
+            k = np.clip(np.searchsorted(tg_ns, ns), 0, tg_ns.size - 1)
+            same = tg_ns[k] == ns
+            if np.mean(same) > 0.99:
+                t_sim = np.where(same & (tt[k] >= 0.0), tt[k], np.nan)
+                excluded["no sim clock (before the trajectory)"] = ~np.isfinite(t_sim[:-1]) | ~np.isfinite(t_sim[1:])
+                t = np.where(np.isfinite(t_sim), t_sim, t - t[-1] - 1.0)  # unclocked ticks first, then dropped
+                time_base = f"{tg_topic} trajectory_time (the sim's ticks x dt)"
     f_e = None
     ms_topic = topics["master_state"]
     if ms_topic in present:
@@ -163,11 +183,10 @@ def load_recording(bag: str | Path, *, topics: Mapping[str, str] = TOPICS, dof: 
             f_e = np.where(np.isfinite(f_e), f_e, 0.0)  # outside the master's span: no contact known
     u_limit = float(mc.get("limits.force", math.inf))
     f_limit = float(mc.get("ft.saturation", math.inf))
-    rec = DeviceRecording(t[:-1], v[:-1], v[1:], u, f[1:], f_e, name, u_limit, f_limit,
-                          {"no fresh force command": stale})
+    rec = DeviceRecording(t[:-1], v[:-1], v[1:], u, f[1:], f_e, name, u_limit, f_limit, excluded)
     sim = {k: dv[k] for k in ("device.mass", "device.damping", "device.coulomb", "device.coulomb_v_smooth",
                               "sensor.bias", "sensor.noise_std") if k in dv}
-    meta = {"bag": str(bag), "label": name, "topics": {r: topics[r] for r in REQUIRED},
+    meta = {"bag": str(bag), "label": name, "topics": {r: topics[r] for r in REQUIRED}, "time_base": time_base,
             "contact_from": f"{ms_topic}:f_e" if f_e is not None else "not recorded (no contact check)",
             "device_ticks": int(t.size), "duration_s": float(t[-1]) if t.size else 0.0,
             "twist_matched_fraction": float(np.mean(np.isfinite(v))) if v.size else 0.0,
