@@ -28,10 +28,11 @@ def run() -> tuple[dict, dict]:
 
 
 def _bag(path: Path, series: dict, values: dict, n: int | None = None, *, skip: tuple[str, ...] = (),
-         **changes: np.ndarray) -> Path:
+         applied: bool = False, **changes: np.ndarray) -> Path:
     """The device's topics of a lockstep run as the graph publishes them: per tick k the F/T sample (stamped
     t_k) and the twist, then the controller's command for that tick (log time 0.1 ms later), the parameter
-    snapshot first."""
+    snapshot first; ``applied``: also the command applied over the last tick, stamped as the F/T (the sim's
+    ``/lff/master/applied_command``)."""
     from rosbags.typesys import Stores, get_typestore
 
     from lff_bringup.bag import BagWriter, qos_dict
@@ -49,8 +50,9 @@ def _bag(path: Path, series: dict, values: dict, n: int | None = None, *, skip: 
     w = BagWriter(path, compression="none")
     ids = {t: w.add_topic(t, typ, offered_qos_profiles=qos) for t, typ in (
         ("/lff/master/ft_wrench", "geometry_msgs/msg/WrenchStamped"), ("/lff/master/device_twist", "geometry_msgs/msg/Twist"),
-        ("/lff/master/force_command", "geometry_msgs/msg/WrenchStamped"), ("/lff/recorder/parameters", "std_msgs/msg/String"))
-        if t not in skip}
+        ("/lff/master/force_command", "geometry_msgs/msg/WrenchStamped"), ("/lff/recorder/parameters", "std_msgs/msg/String"),
+        ("/lff/master/applied_command", "geometry_msgs/msg/WrenchStamped"))
+        if t not in skip and (applied or t != "/lff/master/applied_command")}
     t0 = 1_700_000_000_000_000_000
     doc = {f"/{node}": {"ros__parameters": _nest(dict(v))} for node, v in values.items()}
     w.write(ids["/lff/recorder/parameters"], t0 - 1_000_000,
@@ -63,15 +65,20 @@ def _bag(path: Path, series: dict, values: dict, n: int | None = None, *, skip: 
         if "/lff/master/device_twist" in ids:
             tw = Twist(Vec(float(s["v_m"][k]), 0.0, 0.0), zero)
             w.write(ids["/lff/master/device_twist"], tk + 10_000, bytes(store.serialize_cdr(tw, "geometry_msgs/msg/Twist")))
+        if applied:
+            prev = float(s["force_command"][k - 1]) if k else 0.0
+            ap = WS(hdr, Wrench(Vec(prev, 0.0, 0.0), zero))
+            w.write(ids["/lff/master/applied_command"], tk + 20_000, bytes(store.serialize_cdr(ap, "geometry_msgs/msg/WrenchStamped")))
         cmd = WS(hdr, Wrench(Vec(float(s["force_command"][k]), 0.0, 0.0), zero))
         w.write(ids["/lff/master/force_command"], tk + 100_000, bytes(store.serialize_cdr(cmd, "geometry_msgs/msg/WrenchStamped")))
     w.close()
     return path
 
 
-def test_identify_writes_json_yaml_and_plot(run: tuple[dict, dict], tmp_path: Path, capsys) -> None:
+@pytest.mark.parametrize("applied", [False, True], ids=["force_command", "applied_command"])
+def test_identify_writes_json_yaml_and_plot(run: tuple[dict, dict], tmp_path: Path, capsys, applied: bool) -> None:
     series, values = run
-    bag = _bag(tmp_path / "bag", series, values)
+    bag = _bag(tmp_path / "bag", series, values, applied=applied)
     out = tmp_path / "out"
     assert main([str(bag), "--out", str(out), "--ros-args", "--log-level", "warn"]) == 0
     doc = json.loads((out / "identify.json").read_text())
@@ -82,6 +89,7 @@ def test_identify_writes_json_yaml_and_plot(run: tuple[dict, dict], tmp_path: Pa
     assert est["sensor_bias_N"]["value"] == pytest.approx(0.6, abs=0.05)
     assert est["mass_kg"]["ci_low"] < 8.0 * 1.05 and est["mass_kg"]["ci_high"] > 8.0 * 0.95
     assert doc["bags"][0]["recorded_device_sim"]["device.mass"] == 8.0
+    assert ("applied_command" in doc["bags"][0]["command_source"]) == applied
     assert doc["segments"]["fit"] >= 2 and doc["validation"]["fit_percent"] > 90.0
     assert (out / "identify.png").stat().st_size > 10_000
     cfg = load_config_file(out / "identify.yaml")

@@ -61,9 +61,10 @@ def test_live_bag_gives_back_the_device(recorded: tuple[tuple[float, ...], Path]
     assert est["coulomb_N"] == pytest.approx(coulomb, rel=0.15), doc["estimates"]
     assert est["sensor_bias_N"] == pytest.approx(BIAS_N, abs=0.1), doc["estimates"]
     assert doc["segments"]["fit"] >= 3 and doc["validation"]["fit_percent"] > 80.0, doc["validation"]
-    # the rest before the trajectory and the pushes into the wall are dropped, with their reason
+    # the rest before the trajectory (no sim clock yet) is dropped, with its reason; the exact pairing is used
     reasons = {s["reason"].split(":")[0] for s in doc["segments"]["list"] if s["use"] == "dropped"}
-    assert reasons & {"no motion", "controller not active", "contact"}, reasons
+    assert "no sim clock (before the trajectory)" in reasons, reasons
+    assert "applied_command" in doc["bags"][0]["command_source"] and "trajectory_time" in doc["bags"][0]["time_base"]
     resolved = resolve_graph(load_config_file(out / "identify.yaml"))
     assert resolved["master_controller"]["passivity.model_mass"] == pytest.approx(mass, rel=0.05)
     assert resolved["master_device_sim"]["device.coulomb"] == pytest.approx(coulomb, rel=0.15)

@@ -6,7 +6,9 @@ Per tick (the lockstep simulation's device part, ``lff_bringup.offline.lockstep`
 last tick with the newest force command received (the controller's answer to the previous sensor
 sample), then sense and publish the handle F/T wrench F_h (``/lff/master/ft_wrench``, frame
 ``ft_frame_id``), the device twist V_m (``/lff/master/device_twist``) and the operator's target
-(``/lff/operator/target``, with the trajectory phase label ``free``/``contact``). Subscribes
+(``/lff/operator/target``, with the trajectory phase label ``free``/``contact``), and the command it
+applied over that last tick (``/lff/master/applied_command``, frame ``command_frame_id``, same stamp as
+the F/T: what ``lff-identify`` pairs with the motion; zero while the command is silent). Subscribes
 ``/lff/master/force_command`` (WrenchStamped, expected frame ``command_frame_id``). A command silent for
 ``command_timeout_s`` (or never received) is applied as zero, like a device amplifier's watchdog.
 
@@ -53,6 +55,7 @@ TOPICS = {
     "twist": "/lff/master/device_twist",
     "target": "/lff/operator/target",
     "command": "/lff/master/force_command",
+    "applied": "/lff/master/applied_command",
 }
 TRACE_FIELDS = ("t", "t_traj", "x_d", "x_m", "v_m", "f_h_true", "f_h_meas", "force_command", "phase_contact")
 
@@ -117,11 +120,13 @@ class MasterDeviceSimNode(ControlNode, Node):
         self._pub_ft = self.create_publisher(WrenchStamped, TOPICS["ft"], CONTROL_PUB_QOS)
         self._pub_twist = self.create_publisher(Twist, TOPICS["twist"], CONTROL_PUB_QOS)
         self._pub_target = self.create_publisher(OperatorTarget, TOPICS["target"], CONTROL_PUB_QOS)
+        self._pub_applied = self.create_publisher(WrenchStamped, TOPICS["applied"], CONTROL_PUB_QOS)
         self._pack_ft = WrenchStampedPacker(str(v["ft_frame_id"]))
         self._pack_twist = TwistPacker()
         self._pack_target = OperatorTargetPacker(str(v["command_frame_id"]))
-        self._send_ft, self._send_twist, self._send_target = (
-            raw_publish(p) for p in (self._pub_ft, self._pub_twist, self._pub_target))
+        self._pack_applied = WrenchStampedPacker(str(v["command_frame_id"]))
+        self._send_ft, self._send_twist, self._send_target, self._send_applied = (
+            raw_publish(p) for p in (self._pub_ft, self._pub_twist, self._pub_target, self._pub_applied))
         self._bounds = self.trajectory.segment_bounds()
         self.create_subscription(WrenchStamped, TOPICS["command"], self._on_command, CONTROL_SUB_QOS, raw=True)
         self.create_service(Trigger, "~/start", self._on_start)
@@ -208,6 +213,7 @@ class MasterDeviceSimNode(ControlNode, Node):
             self._send_twist(self._pack_twist.pack(vel))
             self._send_target(self._pack_target.pack(sec, nsec, self._x_d, self._dx_d, label, segment,
                                                      self._t_traj if self._t_traj >= 0.0 else -1.0))
+            self._send_applied(self._pack_applied.pack(sec, nsec, u))
         except RCLError:
             if self.context.ok():
                 raise

@@ -2,9 +2,10 @@
 eq. 6 (M, B, Coulomb friction, F/T sensor bias) from recorded bags, sim or hardware.
 
 Reads, per bag (:class:`lff_bringup.bag.BagReader`), what the device saw: the handle F/T
-``/lff/master/ft_wrench`` (stamped by the device), its velocity ``/lff/master/device_twist`` and the force
-command it applied ``/lff/master/force_command`` (:func:`load_recording` puts them on the device's own
-timeline, so late controller ticks do not bend it); when recorded, the received F_e of
+``/lff/master/ft_wrench`` (stamped by the device), its velocity ``/lff/master/device_twist`` and the
+force command ``/lff/master/force_command`` (:func:`load_recording` puts them on the device's own
+timeline, so late controller ticks do not bend it; the command the device reports it applied,
+``/lff/master/applied_command``, when recorded); when recorded, the received F_e of
 ``/lff/master/state`` for the contact check and the recorder's parameter snapshot
 ``/lff/recorder/parameters`` (the command bound ``limits.force`` and the F/T saturation ``ft.saturation``
 for the saturation check, and, in sim, the device the sim ran, reported for comparison).
@@ -52,6 +53,7 @@ TOPICS = {
     "ft_wrench": "/lff/master/ft_wrench",
     "device_twist": "/lff/master/device_twist",
     "force_command": "/lff/master/force_command",
+    "applied_command": "/lff/master/applied_command",
     "master_state": "/lff/master/state",
     "operator_target": "/lff/operator/target",
     "parameters": "/lff/recorder/parameters",
@@ -104,9 +106,11 @@ def load_recording(bag: str | Path, *, topics: Mapping[str, str] = TOPICS, dof: 
     """One bag as a :class:`DeviceRecording` of axis ``dof`` on the device's own timeline, and what was read.
 
     Device tick j: its F/T stamp t_j, the F/T sample F_j and the velocity V_j (the twist it published in
-    the same tick, matched by log time). Step j runs from V_j to V_{j+1} under the newest force command the
-    device held at tick j + 1 (by log time; none yet, or older than the sim's ``command_timeout_s``: the
-    device applies 0, those steps are dropped), and its interaction force is F_{j+1}. Time: in sim, the
+    the same tick, matched by log time). Step j runs from V_j to V_{j+1} under the command the device
+    applied at tick j + 1 (``/lff/master/applied_command`` of the same stamp when recorded; else the newest
+    ``/lff/master/force_command`` by publish time, which misses the commands the device received only after
+    its tick, and none yet or older than the sim's ``command_timeout_s`` drops the step), and its
+    interaction force is F_{j+1}. Time: in sim, the
     operator target's ``trajectory_time`` of the same tick (the sim integrates one fixed step per timer
     period that passed, so its clock is exact where wall stamps of a loaded machine are not; ticks before
     the trajectory are dropped), else the F/T stamps. F_e for the contact check: the master's received F_e
@@ -155,9 +159,22 @@ def load_recording(bag: str | Path, *, topics: Mapping[str, str] = TOPICS, dof: 
     jj = np.maximum(j, 0)
     u = np.where(has, u_fc[jj], 0.0)
     stale = ~has | (ft_log[1:] - fc_log[jj] > timeout_ns)
+    command_source = f"{topics['force_command']}: the newest by log time at the next device tick"
+    excluded = {"no fresh force command": stale}
+    ap_topic = topics["applied_command"]
+    if ap_topic in present:  # what the device applied, stamped as its F/T sample: exact pairing
+        ap = reader.arrays(ap_topic)
+        ap_ns = _stamp_ns(ap)
+        ap_u = ap.get(f"wrench.{part}.{axis}")
+        if ap_ns is not None and ap_u is not None:
+            o = np.argsort(ap_ns, kind="stable")
+            ap_ns, ap_u = ap_ns[o], np.asarray(ap_u, dtype=np.float64)[o]
+            k = np.clip(np.searchsorted(ap_ns, ns[1:]), 0, ap_ns.size - 1)
+            u = np.where(ap_ns[k] == ns[1:], ap_u[k], np.nan)
+            excluded = {}
+            command_source = f"{ap_topic} (the command the device applied, same stamp as the F/T)"
     t = (ns - ns[0]).astype(np.float64) * 1e-9
     time_base = f"{topics['ft_wrench']} header stamps"
-    excluded = {"no fresh force command": stale}
     tg_topic = topics["operator_target"]
     if tg_topic in present:  # sim: the device's own clock (ticks x dt), exact whatever the scheduling
         tg = reader.arrays(tg_topic)
@@ -187,6 +204,7 @@ def load_recording(bag: str | Path, *, topics: Mapping[str, str] = TOPICS, dof: 
     sim = {k: dv[k] for k in ("device.mass", "device.damping", "device.coulomb", "device.coulomb_v_smooth",
                               "sensor.bias", "sensor.noise_std") if k in dv}
     meta = {"bag": str(bag), "label": name, "topics": {r: topics[r] for r in REQUIRED}, "time_base": time_base,
+            "command_source": command_source,
             "contact_from": f"{ms_topic}:f_e" if f_e is not None else "not recorded (no contact check)",
             "device_ticks": int(t.size), "duration_s": float(t[-1]) if t.size else 0.0,
             "twist_matched_fraction": float(np.mean(np.isfinite(v))) if v.size else 0.0,
