@@ -52,7 +52,7 @@ def main() -> int:
         gain = 1.0 - s["tuned"] / s["paper"]
         for name, r in res.items():
             print(f"{label:<40s} {name:<6s} {r['nrmse_free']:7.4f} {r['nrmse_contact']:8.4f} {s[name]:7.4f} "
-                  f"{str(feasible(r)):>5s} {r['violation_J']:9.2e}" + (f"  {100 * gain:5.1f} %" if name == "tuned" else ""))
+                  f"{feasible(r)!s:>5s} {r['violation_J']:9.2e}" + (f"  {100 * gain:5.1f} %" if name == "tuned" else ""))
         rows.append({"setting": label, "device": dev, "delay_s": delay, "paper": res["paper"], "tuned": res["tuned"],
                      "improvement": gain})
     sweep = []

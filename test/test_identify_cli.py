@@ -13,6 +13,7 @@ pytest.importorskip("mcap")
 pytest.importorskip("rosbags")
 
 import yaml  # noqa: E402
+
 from lff_bringup.config import load_config_file, resolve_graph  # noqa: E402
 from lff_bringup.offline.lockstep import run_lockstep  # noqa: E402
 from lff_bringup.tuning.identify_cli import main, split_ros_args  # noqa: E402
@@ -58,7 +59,7 @@ def _bag(path: Path, series: dict, values: dict, n: int | None = None, *, skip: 
     w.write(ids["/lff/recorder/parameters"], t0 - 1_000_000,
             bytes(store.serialize_cdr(String(yaml.safe_dump(doc)), "std_msgs/msg/String")))
     for k in range(s["t"].size):
-        tk = t0 + int(round(s["t"][k] * 1e9))
+        tk = t0 + round(s["t"][k] * 1e9)
         hdr = Header(Time(tk // 1_000_000_000, tk % 1_000_000_000), "lff_handle_ft")
         ws = WS(hdr, Wrench(Vec(float(s["f_h"][k]), 0.0, 0.0), zero))
         w.write(ids["/lff/master/ft_wrench"], tk, bytes(store.serialize_cdr(ws, "geometry_msgs/msg/WrenchStamped")))

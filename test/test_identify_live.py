@@ -19,6 +19,7 @@ pytest.importorskip("rclpy")
 pytest.importorskip("mcap")
 
 import fault_injector as fi  # noqa: E402
+
 from lff_bringup.config import load_config_file, resolve_graph  # noqa: E402
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]

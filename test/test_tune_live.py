@@ -19,6 +19,7 @@ import pytest
 pytest.importorskip("rclpy")
 
 import fault_injector as fi  # noqa: E402
+
 from lff_bringup.config import REPO_CONFIG, load_config_file, resolve_graph  # noqa: E402
 from lff_bringup.offline.lockstep import run_lockstep  # noqa: E402
 

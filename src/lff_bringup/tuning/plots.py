@@ -28,8 +28,8 @@ def plot_identification(result: IdentificationResult, path: Path) -> Path:
         ax1.set_xlabel("fit row (decimated samples of the fit segments)")
         ax1.set_ylabel("force [N]")
     est = result.estimates
-    ax1.set_title(", ".join(f"{e.name.split('_')[0]} {e.value:.3g} [{e.ci_low:.3g}, {e.ci_high:.3g}] {e.unit}"
-                            for e in est.values()), fontsize=8)
+    lines = [f"{e.name.split('_')[0]} {e.value:.4g} [{e.ci_low:.4g}, {e.ci_high:.4g}] {e.unit}" for e in est.values()]
+    ax1.set_title(", ".join(lines[:2]) + "\n" + ", ".join(lines[2:]), fontsize=8)
     ax1.legend(fontsize=8)
     for k, tr in enumerate(result.validation.get("traces", [])):
         ax2.plot(tr["t"], tr["measured"], lw=1.0, color=f"C{k}", label=f"held-out {k}: recorded")

@@ -27,9 +27,24 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from lff_bringup.config import DEFAULT_CONFIG, ConfigError, load_config_file, resolve_graph, to_ros_yaml
+from lff_bringup.config import (
+    DEFAULT_CONFIG,
+    ConfigError,
+    load_config_file,
+    resolve_graph,
+    to_ros_yaml,
+)
 
-from .tune import DEFAULT_SPACE, EXTRA_SPACE, MC, TuneError, TuneProblem, TuneResult, default_jobs, tune
+from .tune import (
+    DEFAULT_SPACE,
+    EXTRA_SPACE,
+    MC,
+    TuneError,
+    TuneProblem,
+    TuneResult,
+    default_jobs,
+    tune,
+)
 
 __all__ = ["main", "merge_overrides", "write_outputs"]
 
