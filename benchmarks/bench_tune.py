@@ -15,6 +15,8 @@ import json
 import os
 import time
 
+import numpy as np
+
 from lff_bringup.config import DEFAULT_CONFIG, load_config_file, resolve_graph
 from lff_bringup.offline.experiment import case_values, load_cases, run_cases
 from lff_bringup.offline.lockstep import run_lockstep
@@ -28,6 +30,8 @@ def main() -> int:
     ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
     ap.add_argument("--budget", type=int, default=160, help="candidates of the time-to-result part (0: skip it)")
     ap.add_argument("--sweep-runs", type=int, default=24, help="runs of the sweep reference")
+    ap.add_argument("--candidates", type=int, default=32, help="candidates of one throughput sample")
+    ap.add_argument("--repeats", type=int, default=3, help="throughput samples (median printed)")
     ap.add_argument("--json", default=None, help="also write the numbers to this file")
     args = ap.parse_args()
     base = resolve_graph(load_config_file(DEFAULT_CONFIG))
@@ -39,19 +43,26 @@ def main() -> int:
     cases = load_cases()
     jobs = [(f"alpha_max={a:.3f}", case_values({}, cases["fig14_tdpa"], [f"master_controller.gain.alpha_max={a:.4f}"]))
             for a in [0.2 + 1.8 * i / max(args.sweep_runs - 1, 1) for i in range(args.sweep_runs)]]
-    t0 = time.perf_counter()
-    run_cases(jobs, workers=args.jobs, progress=False)
-    sweep_wall = time.perf_counter() - t0
-    sweep_rpm = 60.0 * len(jobs) / sweep_wall
-    print(f"  sweep (run_cases):     {len(jobs):4d} runs in {sweep_wall:6.1f} s: {sweep_rpm:7.0f} runs/min")
+    sweep = []
+    for _ in range(args.repeats):
+        t0 = time.perf_counter()
+        run_cases(jobs, workers=args.jobs, progress=False)
+        sweep.append(60.0 * len(jobs) / (time.perf_counter() - t0))
+    sweep_rpm = float(np.median(sweep))
+    print(f"  sweep (run_cases, {len(jobs)} runs) x{args.repeats}: median {sweep_rpm:6.0f} runs/min "
+          f"({', '.join(f'{x:.0f}' for x in sweep)})")
 
     problem = TuneProblem(base, delays_s=(0.03,))
-    small = tune(problem, budget=16, seed=0, jobs=args.jobs, batch=8)
-    print(f"  tuner (16 candidates): {small.runs:4d} runs in {small.wall_s:6.1f} s: {small.runs_per_minute:7.0f} runs/min "
-          f"(x{small.runs_per_minute / sweep_rpm:.2f} the sweep, x{small.runs_per_minute / TARGET_RUNS_PER_MIN:.2f} "
-          f"the {TARGET_RUNS_PER_MIN:.0f}/min target)")
-    out = {"jobs": args.jobs, "cores": os.cpu_count(), "sweep_runs_per_min": sweep_rpm,
-           "tuner_runs_per_min": small.runs_per_minute, "target_runs_per_min": TARGET_RUNS_PER_MIN}
+    rates = []
+    for r in range(args.repeats):
+        small = tune(problem, budget=args.candidates, seed=r, jobs=args.jobs, batch=8)
+        rates.append(small.runs_per_minute)
+    rpm = float(np.median(rates))
+    print(f"  tuner ({args.candidates} candidates, {small.runs} runs) x{args.repeats}: median {rpm:6.0f} runs/min "
+          f"({', '.join(f'{x:.0f}' for x in rates)}): x{rpm / sweep_rpm:.2f} the sweep, "
+          f"x{rpm / TARGET_RUNS_PER_MIN:.2f} the {TARGET_RUNS_PER_MIN:.0f}/min target")
+    out = {"jobs": args.jobs, "cores": os.cpu_count(), "sweep_runs_per_min": sweep, "tuner_runs_per_min": rates,
+           "target_runs_per_min": TARGET_RUNS_PER_MIN}
     if args.budget > 0:
         full = tune(problem, budget=args.budget, seed=0, jobs=args.jobs, batch=8)
         d = full.to_dict()
