@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from ..config import NODE_SPECS, resolve_graph
+from ..config import NODE_SPECS
 from ..offline.lockstep import run_lockstep
 
 __all__ = [
@@ -43,7 +43,6 @@ __all__ = [
     "TuneError",
     "TuneProblem",
     "TuneResult",
-    "evaluate",
     "pareto_front",
     "scenarios",
     "tune",
@@ -208,24 +207,12 @@ class Candidate:
                 "runs": self.runs}
 
 
-def evaluate(problem: TuneProblem, params: Mapping[str, float], number: int = -1,
-             run_map: Callable[..., Any] = map) -> Candidate:
-    """All scenarios of one candidate (``run_map`` may be a pool's ``map``)."""
-    scs = problem.scenarios
-    runs = list(run_map(_run_job, [(problem, dict(params), sc) for sc in scs]))
-    return _candidate(problem, number, dict(params), scs, runs)
-
-
 def _candidate(problem: TuneProblem, number: int, params: dict[str, float], scs: Sequence[Scenario],
                runs: Sequence[dict[str, float]]) -> Candidate:
     nominal = [r for sc, r in zip(scs, runs, strict=True) if sc.nominal]
     obj = (float(np.mean([r["nrmse_free"] for r in nominal])), float(np.mean([r["nrmse_contact"] for r in nominal])))
     detail = [{**asdict(sc), **r} for sc, r in zip(scs, runs, strict=True)]
     return Candidate(number, params, obj, constraint_values(runs, problem.max_violation_J), detail)
-
-
-def _run_job(job: tuple[TuneProblem, dict[str, float], Scenario]) -> dict[str, float]:
-    return run_scenario(*job)
 
 
 _POOL_PROBLEM: TuneProblem | None = None
@@ -324,14 +311,13 @@ def tune(problem: TuneProblem, *, budget: int = 160, seed: int = 0, jobs: int = 
     ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else mp.get_context()
     pool = ctx.Pool(jobs, initializer=_pool_init, initargs=(problem,)) if jobs > 1 else None
     try:
-        run_map = pool.map if pool is not None else (lambda f, it: [run_scenario(problem, *j) for j in it])
         while len(cands) < budget:
             trials = [study.ask() for _ in range(min(batch, budget - len(cands)))]
             params = []
             for tr in trials:
                 params.append({p.name: float(tr.suggest_float(p.name, p.low, p.high, log=p.log)) for p in space})
             jobs_list = [(pp, sc) for pp in params for sc in scs]
-            flat = list(run_map(_pool_job, jobs_list)) if pool is not None else run_map(None, jobs_list)
+            flat = pool.map(_pool_job, jobs_list) if pool is not None else [run_scenario(problem, *j) for j in jobs_list]
             n_runs += len(flat)
             for i, (tr, pp) in enumerate(zip(trials, params, strict=True)):
                 c = _candidate(problem, tr.number, pp, scs, flat[i * len(scs):(i + 1) * len(scs)])
@@ -353,11 +339,6 @@ def tune(problem: TuneProblem, *, budget: int = 160, seed: int = 0, jobs: int = 
     front = pareto_front(cands)
     chosen = min(front, key=lambda c: (c.score(problem.weights), c.number)) if front else None
     return TuneResult(problem, cands, front, chosen, cands[0], seed, jobs, batch, wall, n_runs)
-
-
-def base_values(overrides: Mapping[str, Mapping[str, Any]]) -> dict[str, dict[str, Any]]:
-    """The resolved graph values of ``overrides`` (config file + device), checked by the config loader."""
-    return resolve_graph(overrides)
 
 
 def default_jobs() -> int:
