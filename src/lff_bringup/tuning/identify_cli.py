@@ -295,6 +295,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"coulomb v_s {result.v_smooth_m_s:.4g} m/s ({'fitted' if result.v_smooth_fitted else 'fixed'}); "
           f"R^2 {q['r_squared']:.5f}, residual {q['residual_rms_N']:.3f} N RMS; segments: {n_fit} fit, {n_val} held out, "
           f"{n_drop} dropped; validation fit {v['fit_percent']:.1f} %, {v['rmse_m_s'] * 1e3:.2f} mm/s RMS")
+    dropped = result.to_dict()["segments"]["dropped"]
+    if dropped:
+        print("dropped: " + ", ".join(f"{k} {v}" for k, v in sorted(dropped.items())))
     for w in result.warnings:
         print(f"warning: {w}", file=sys.stderr)
     print(f"-> {', '.join(str(p) for p in paths.values())}")
