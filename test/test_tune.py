@@ -18,8 +18,11 @@ from lff_bringup.tuning.tune import (
     Candidate,
     Param,
     TuneError,
+    Scenario,
     TuneProblem,
+    constraint_values,
     pareto_front,
+    run_scenario,
     scenarios,
     tune,
 )
@@ -63,6 +66,8 @@ def test_small_budget_answer_meets_the_constraints(tmp_path: Path, capsys) -> No
             assert m["passivity_violation_J"] <= 1e-6, (delay, sm, sb, m)
             assert np.max(np.abs(s["force_command"])) < limit
             assert np.min(s["w_m"]) >= -1e-6 and np.min(s["w_s"]) >= -1e-6
+            assert np.sqrt(np.mean((s["x_m"] - s["x_s"]) ** 2)) <= 0.02  # the slave follows
+            assert m["contact_episodes"] >= 2  # and touches the wall on both pushes
     assert "tuned" in capsys.readouterr().out
 
 
@@ -108,3 +113,21 @@ def test_cli_bad_input(tmp_path: Path, capsys) -> None:
     bad.write_text("master_device_sim:\n  ros__parameters:\n    device:\n      mass: -1.0\n")
     assert main(["--out", str(tmp_path), "--device", str(bad)]) == 2
     assert "device.mass" in capsys.readouterr().err
+
+
+def test_a_slave_that_never_reaches_the_wall_is_rejected() -> None:
+    """The degenerate optimum of the Fig. 15 metric: on a light device with C2 0.5 and a late gain fall
+    the slave's channel PC holds it back, it never touches the wall, and F_e - F_h stays near zero. The
+    tracking and contact constraints must reject it while the paper's set on the nominal device passes."""
+    light = resolve_graph({"master_device_sim": {"device.mass": 1.5, "device.damping": 0.5, "device.coulomb": 1.0,
+                                                 "sensor.bias": 0.4},
+                           "master_controller": {"passivity.model_mass": 1.5, "passivity.model_damping": 0.5}})
+    degenerate = {"gain.alpha_max": 2.602, "gain.k": 0.105, "gain.f_e0": 29.29, "passivity.gamma_release": 0.00887,
+                  "bilateral.c2": 0.505}
+    r = run_scenario(TuneProblem(light), degenerate, Scenario(0.03))
+    assert r["nrmse_contact"] < 0.05 and r["peak_fe_N"] < 3.0  # what fooled the metric (paper set: ~27 N)
+    c = constraint_values([r], 1e-6)
+    assert c["tracking_m"] > 0.0 and c["missed_contacts"] > 0.0, c
+    ok = run_scenario(TuneProblem(resolve_graph({})), {"gain.alpha_max": 1.4, "gain.k": 1.0, "gain.f_e0": 10.0},
+                      Scenario(0.03))
+    assert all(v <= 0.0 for v in constraint_values([ok], 1e-6).values())

@@ -11,7 +11,10 @@ Constraints, on every scenario of a candidate (each delay x the nominal device a
 holds: the run is stable (:func:`lff_bringup.offline.metrics.summarize`'s criterion), the gain-port
 passivity violation (of the configured method, eq. 7-8 with the *true* device for model_based, eq. 10 for
 tdpa) <= ``max_violation_J``, the channel's (the TDPN observers W_M and W_S never below zero by more than
-that), and the force command never reaches ``limits.force`` (no saturation).
+that), the force command never reaches ``limits.force`` (no saturation), and the task is done: the slave
+follows (RMS of x_m - x_s <= ``max_tracking_m``) and every push of the trajectory makes contact. (Without
+the last two the Fig. 15 metric has a degenerate optimum: a slave held back by its channel PC never
+touches the wall, so F_e and F_h both stay near zero in the "contact" phase.)
 
 Parallel: the lockstep runs of a batch of candidates are spread over a process pool; the batch size is
 fixed (not the number of processes), so a seed gives the same trials whatever ``jobs`` is.
@@ -106,7 +109,8 @@ def scenarios(delays_s: Sequence[float], device_scale: float) -> list[Scenario]:
 class TuneProblem:
     """``base``: resolved graph values (config + device); ``delays_s``: round-trip delays [s]; ``space``: the
     tuned parameters; ``weights``: (free, contact) of the default weighting; ``max_violation_J``: the
-    passivity bound; ``device_scale``: the device model's uncertainty (fraction)."""
+    passivity bound; ``device_scale``: the device model's uncertainty (fraction); ``max_tracking_m``: the
+    bound of the RMS position error x_m - x_s (the slave must follow)."""
 
     base: Mapping[str, Mapping[str, Any]]
     delays_s: tuple[float, ...] = (0.03,)
@@ -114,6 +118,7 @@ class TuneProblem:
     weights: tuple[float, float] = (1.0, 1.0)
     max_violation_J: float = 1e-6
     device_scale: float = 0.2
+    max_tracking_m: float = 0.02
 
     def __post_init__(self) -> None:
         if not self.delays_s or any(not (0.0 <= d <= 2.0) for d in self.delays_s):
@@ -163,6 +168,8 @@ def run_scenario(problem: TuneProblem, params: Mapping[str, float], sc: Scenario
     peak_u = float(np.max(np.abs(s["force_command"]), initial=0.0))
     channel = float(max(0.0, -float(np.min(s["w_m"], initial=0.0)), -float(np.min(s["w_s"], initial=0.0))))
     free, contact = float(m["nrmse_free"]), float(m["nrmse_contact"])
+    err = s["x_m"] - s["x_s"]
+    tracking = float(np.sqrt(np.mean(err * err))) if err.size else 0.0
     return {
         "nrmse_free": free if math.isfinite(free) else math.inf,
         "nrmse_contact": contact if math.isfinite(contact) else math.inf,
@@ -173,12 +180,19 @@ def run_scenario(problem: TuneProblem, params: Mapping[str, float], sc: Scenario
         "force_limit_N": limit,
         "peak_fe_N": float(m["peak_fe_N"]),
         "pc_active_fraction": float(m["pc_active_fraction"]),
+        "tracking_rms_m": tracking if math.isfinite(tracking) else math.inf,
+        "contact_episodes": int(m["contact_episodes"]),
+        "pushes": int(values["master_device_sim"]["trajectory.pushes"]),
+        "slave_limited_fraction": float(np.mean(s["slave_limited"])) if s["slave_limited"].size else 0.0,
     }
 
 
-def constraint_values(runs: Sequence[Mapping[str, float]], max_violation_J: float) -> dict[str, float]:
+def constraint_values(runs: Sequence[Mapping[str, float]], max_violation_J: float,
+                      max_tracking_m: float = 0.02) -> dict[str, float]:
     """Worst case over a candidate's runs, each <= 0 when the constraint holds."""
     return {
+        "tracking_m": max(r["tracking_rms_m"] for r in runs) - max_tracking_m,
+        "missed_contacts": float(max(r["pushes"] - r["contact_episodes"] for r in runs)),
         "unstable_runs": float(sum(not r["stable"] for r in runs)),
         "violation_J": max(r["violation_J"] for r in runs) - max_violation_J,
         "channel_violation_J": max(r["channel_violation_J"] for r in runs) - max_violation_J,
@@ -212,7 +226,7 @@ def _candidate(problem: TuneProblem, number: int, params: dict[str, float], scs:
     nominal = [r for sc, r in zip(scs, runs, strict=True) if sc.nominal]
     obj = (float(np.mean([r["nrmse_free"] for r in nominal])), float(np.mean([r["nrmse_contact"] for r in nominal])))
     detail = [{**asdict(sc), **r} for sc, r in zip(scs, runs, strict=True)]
-    return Candidate(number, params, obj, constraint_values(runs, problem.max_violation_J), detail)
+    return Candidate(number, params, obj, constraint_values(runs, problem.max_violation_J, problem.max_tracking_m), detail)
 
 
 _POOL_PROBLEM: TuneProblem | None = None
@@ -270,7 +284,7 @@ class TuneResult:
         return {
             "objective": "nRMSE(F_e - F_h) free and contact (Fig. 15, f_ref 20 N), nominal device, mean over delays",
             "weights": list(w), "delays_s": list(p.delays_s), "device_scale": p.device_scale,
-            "max_violation_J": p.max_violation_J,
+            "max_violation_J": p.max_violation_J, "max_tracking_m": p.max_tracking_m,
             "space": [asdict(x) for x in p.space],
             "method": str(p.base[MC]["passivity.method"]),
             "scenarios_per_candidate": len(p.scenarios),
