@@ -98,6 +98,8 @@ def test_identify_writes_json_yaml_and_plot(run: tuple[dict, dict], tmp_path: Pa
     assert resolved["master_controller"]["passivity.model_mass"] == pytest.approx(8.0, rel=0.05)
     assert resolved["master_device_sim"]["device.damping"] == pytest.approx(4.0, rel=0.05)
     assert "mass_kg" in capsys.readouterr().out
+    client = pytest.importorskip("lff_bringup.params.client")  # lff-param load's file reader
+    assert client.read_parameter_file(out / "identify.yaml", "/master_device_sim")["device.mass"] == pytest.approx(8.0, rel=0.05)
 
 
 def test_missing_topic_is_named(run: tuple[dict, dict], tmp_path: Path, capsys) -> None:

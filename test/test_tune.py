@@ -69,6 +69,9 @@ def test_small_budget_answer_meets_the_constraints(tmp_path: Path, capsys) -> No
             assert np.sqrt(np.mean((s["x_m"] - s["x_s"]) ** 2)) <= 0.02  # the slave follows
             assert m["contact_episodes"] >= 2  # and touches the wall on both pushes
     assert "tuned" in capsys.readouterr().out
+    # and lff-param load's file reader takes tuned.yaml for the running node
+    client = pytest.importorskip("lff_bringup.params.client")
+    assert client.read_parameter_file(out / "tuned.yaml", "/master_controller") == pytest.approx(chosen["params"])
 
 
 def test_seed_reproduces_whatever_the_jobs() -> None:
