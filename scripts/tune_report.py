@@ -2,7 +2,7 @@
 """The numbers of docs/tuning.md: a tuned set (``lff-tune``'s tune.json) against the paper's (alpha_max 1.4,
 k 1, F_e0 10 N) on the nominal device at the tuning delay and on device/delay settings the tuner did not see,
 each run checked for the tuner's constraints (stable, passivity <= 1e-6 J on the gain port and the channel,
-no command saturation, the slave following within 20 mm RMS and touching the wall on every push); plus a sweep of alpha_max around the tuned set (where a higher alpha_max pays off in
+no command saturation, the slave following within 30 mm RMS and touching the wall on every push); plus a sweep of alpha_max around the tuned set (where a higher alpha_max pays off in
 free motion and what it costs in contact).
 
     scripts/venv_exec.sh python scripts/tune_report.py TUNE_DIR [--out docs/tuning.json]
@@ -28,7 +28,7 @@ SETTINGS = [
 
 def feasible(r: dict) -> bool:
     return (r["stable"] and r["violation_J"] <= 1e-6 and r["channel_violation_J"] <= 1e-6
-            and r["peak_force_command_N"] < r["force_limit_N"] and r["tracking_rms_m"] <= 0.02
+            and r["peak_force_command_N"] < r["force_limit_N"] and r["tracking_rms_m"] <= 0.03
             and r["contact_episodes"] >= r["pushes"])
 
 

@@ -66,7 +66,7 @@ def test_small_budget_answer_meets_the_constraints(tmp_path: Path, capsys) -> No
             assert m["passivity_violation_J"] <= 1e-6, (delay, sm, sb, m)
             assert np.max(np.abs(s["force_command"])) < limit
             assert np.min(s["w_m"]) >= -1e-6 and np.min(s["w_s"]) >= -1e-6
-            assert np.sqrt(np.mean((s["x_m"] - s["x_s"]) ** 2)) <= 0.02  # the slave follows
+            assert np.sqrt(np.mean((s["x_m"] - s["x_s"]) ** 2)) <= 0.03  # the slave follows
             assert m["contact_episodes"] >= 2  # and touches the wall on both pushes
     assert "tuned" in capsys.readouterr().out
     # and lff-param load's file reader takes tuned.yaml for the running node

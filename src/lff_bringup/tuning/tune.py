@@ -118,7 +118,7 @@ class TuneProblem:
     weights: tuple[float, float] = (1.0, 1.0)
     max_violation_J: float = 1e-6
     device_scale: float = 0.2
-    max_tracking_m: float = 0.02
+    max_tracking_m: float = 0.03
 
     def __post_init__(self) -> None:
         if not self.delays_s or any(not (0.0 <= d <= 2.0) for d in self.delays_s):
@@ -188,7 +188,7 @@ def run_scenario(problem: TuneProblem, params: Mapping[str, float], sc: Scenario
 
 
 def constraint_values(runs: Sequence[Mapping[str, float]], max_violation_J: float,
-                      max_tracking_m: float = 0.02) -> dict[str, float]:
+                      max_tracking_m: float = 0.03) -> dict[str, float]:
     """Worst case over a candidate's runs, each <= 0 when the constraint holds."""
     return {
         "tracking_m": max(r["tracking_rms_m"] for r in runs) - max_tracking_m,

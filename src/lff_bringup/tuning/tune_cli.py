@@ -121,7 +121,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--weights", default="1,1", help="default weighting of nRMSE free, contact (default 1,1)")
     ap.add_argument("--device-scale", type=float, default=0.2, help="device model uncertainty, fraction of M and B (default 0.2)")
     ap.add_argument("--max-violation", type=float, default=1e-6, help="passivity bound [J] (default 1e-6)")
-    ap.add_argument("--max-tracking", type=float, default=0.02, help="bound of the RMS x_m - x_s [m] (default 0.02)")
+    ap.add_argument("--max-tracking", type=float, default=0.03, help="bound of the RMS x_m - x_s [m] (default 0.03: a quarter of the free stroke)")
     ap.add_argument("--extra", action="store_true", help="also tune passivity.gamma_release and bilateral.c2")
     ap.add_argument("--no-plot", action="store_true")
     ap.add_argument("--quiet", action="store_true", help="no progress lines")
