@@ -68,6 +68,22 @@ def _floats(text: str, what: str) -> tuple[float, ...]:
     return vals
 
 
+def _jsonable(obj: Any) -> Any:
+    """JSON without NaN/Infinity (not JSON): non-finite numbers become null."""
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, bool) or obj is None or isinstance(obj, str):
+        return obj
+    if isinstance(obj, (int, float)) or hasattr(obj, "__float__"):
+        f = float(obj)
+        if float(f).is_integer() and isinstance(obj, int):
+            return int(obj)
+        return f if math.isfinite(f) else None
+    return obj
+
+
 def merge_overrides(*layers: Mapping[str, Mapping[str, Any]]) -> dict[str, dict[str, Any]]:
     out: dict[str, dict[str, Any]] = {}
     for layer in layers:
@@ -81,7 +97,7 @@ def write_outputs(result: TuneResult, out: Path, config: Mapping[str, Mapping[st
     out.mkdir(parents=True, exist_ok=True)
     doc = result.to_dict()
     paths = {"json": out / "tune.json"}
-    paths["json"].write_text(json.dumps(doc, indent=2, default=float))
+    paths["json"].write_text(json.dumps(_jsonable(doc), indent=2))
     if result.chosen is not None:
         gains = {MC: dict(result.chosen.params)}
         tuned = merge_overrides(device, gains)
