@@ -50,8 +50,11 @@ def plot_front(trials: Sequence[Mapping[str, Any]], front: Sequence[Mapping[str,
     """nRMSE contact over nRMSE free of every candidate (feasible or not), the Pareto front of the
     feasible ones, the chosen (default weighting) candidate and the paper's set."""
     fig, ax = plt.subplots(figsize=(7, 5.5))
-    ok = [t for t in trials if t.get("feasible") and t.get("objectives")]
-    bad = [t for t in trials if not t.get("feasible") and t.get("objectives")]
+    def finite(t: Mapping[str, Any]) -> bool:
+        return bool(t.get("objectives")) and all(o is not None and np.isfinite(o) for o in t["objectives"])
+
+    ok = [t for t in trials if t.get("feasible") and finite(t)]
+    bad = [t for t in trials if not t.get("feasible") and finite(t)]
     if bad:
         b = np.array([t["objectives"] for t in bad])
         ax.scatter(b[:, 0], b[:, 1], s=10, c="0.75", marker="x", label=f"violates a constraint ({len(bad)})")
