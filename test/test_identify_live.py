@@ -56,6 +56,9 @@ def test_live_bag_gives_back_the_device(recorded: tuple[tuple[float, ...], Path]
     assert proc.returncode == 0, proc.stderr[-3000:]
     doc = json.loads((out / "identify.json").read_text())
     est = {k: v["value"] for k, v in doc["estimates"].items()}
+    print(f"device M {mass:g} B {damping:g} F_c {coulomb:g}: " + ", ".join(
+        f"{k} {v['value']:.4f} [{v['ci_low']:.4f}, {v['ci_high']:.4f}]" for k, v in doc["estimates"].items())
+        + f"; validation {doc['validation']['fit_percent']:.1f} %")
     assert doc["bags"][0]["recorded_device_sim"]["device.mass"] == mass  # the bag says what the sim ran
     assert est["mass_kg"] == pytest.approx(mass, rel=0.05), doc["estimates"]
     assert est["damping_Ns_m"] == pytest.approx(damping, rel=0.05), doc["estimates"]
