@@ -306,13 +306,14 @@ def tune(problem: TuneProblem, *, budget: int = 160, seed: int = 0, jobs: int = 
     if budget < 1 or batch < 1 or jobs < 1:
         raise TuneError(f"budget, batch and jobs must be >= 1, got {budget}, {batch}, {jobs}")
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)  # multivariate, constraints
 
     def constraints_of(trial: optuna.trial.FrozenTrial) -> Sequence[float]:
         return trial.user_attrs.get("constraints", (1.0,))
 
-    sampler = optuna.samplers.TPESampler(seed=seed, multivariate=True, constraints_func=constraints_of,
-                                         n_startup_trials=min(2 * batch, max(budget // 4, 1)))
+    with warnings.catch_warnings():  # multivariate and constraints_func are flagged experimental
+        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+        sampler = optuna.samplers.TPESampler(seed=seed, multivariate=True, constraints_func=constraints_of,
+                                             n_startup_trials=min(2 * batch, max(budget // 4, 1)))
     study = optuna.create_study(directions=["minimize", "minimize"], sampler=sampler)
     space = problem.space
     ref_params = {p.name: PAPER_SET.get(p.name, float(problem.base[MC][p.name])) for p in space}
