@@ -330,6 +330,10 @@ def ratio_report(rows: list[dict[str, Any]], floor: dict[str, Any]) -> list[dict
             gap = _worst(r, "period_ms_max")
             add(f"{name}: slowest node rate [Hz]", None if rate is None else round(rate, 1), ">= 995",
                 None if rate is None or not judged else rate >= 995.0)
+            fr = floor.get("rate_hz_min")
+            if rate is not None and fr:  # context: on a loaded machine the floor itself ticks below 995 Hz
+                add(f"{name}: slowest node rate / floor's slowest timer", round(rate / float(fr), 4),
+                    "(comparison)", None)
             add(f"{name}: longest tick gap [ms]", None if gap is None else round(gap, 1), "<= 20",
                 None if gap is None or not judged else gap <= 20.0)
             # the same job and scheduling, unrecorded (main-job-norecord collects the metrics traces as main-job does)
