@@ -477,7 +477,7 @@ def test_hardware_refuses_wrong_frame_and_accepts_remapped_driver(run, tmp_path:
         ctx.try_shutdown()
 
 
-_RECEIVE = re.compile(r"^dds\.(udp|shm)\.\d+$")  # Fast DDS's transport receive threads
+_RECEIVE = re.compile(r"^dds\.((udp|shm)\.\d+|ev\.\d+)$")  # Fast DDS's receive threads and its event thread
 
 
 def _threads(pid: int) -> dict[int, tuple[str, int, int]]:

@@ -125,7 +125,7 @@ def test_thread_policies_lists_this_thread() -> None:
 
 
 @pytest.mark.parametrize("name, receive", [
-    ("dds.udp.7411", True), ("dds.shm.7000", True), ("dds.shm.wdog", False), ("dds.ev.0", False),
+    ("dds.udp.7411", True), ("dds.shm.7000", True), ("dds.shm.wdog", False), ("dds.ev.0", True),
     ("dds.asyn.0.0", False), ("python", False), ("dds.udp.", False),
 ])
 def test_receive_threads_are_the_transport_ports(name: str, receive: bool) -> None:

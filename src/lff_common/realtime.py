@@ -93,18 +93,21 @@ def make_control_thread_realtime(priority: int) -> dict[str, Any]:
             "thread": threading.current_thread().name}
 
 
-# Fast DDS's transport receive threads are named after their port ("dds.udp.7411", "dds.shm.7000"); the
-# shared-memory watchdog ("dds.shm.wdog"), the event thread ("dds.ev.0") and the asynchronous writer
-# ("dds.asyn.0.0", the one seen spinning after a peer's SIGKILL) are not receive threads
-_RECEIVE_THREAD = re.compile(r"^dds\.(udp|shm)\.\d+$")
+# Fast DDS's transport receive threads are named after their port ("dds.udp.7411", "dds.shm.7000"); its
+# event thread ("dds.ev.0") sends the heartbeats, acknowledgements and discovery announcements on time.
+# Left SCHED_OTHER: the shared-memory watchdog ("dds.shm.wdog") and the asynchronous writer ("dds.asyn.0.0",
+# the one seen spinning for minutes after a peer's SIGKILL). With the event thread SCHED_OTHER under a
+# real-time isolated graph, discovery of a new process took over 30 s and a DDS recorder lost samples
+# its reliable readers could not get repaired in time.
+_RECEIVE_THREAD = re.compile(r"^dds\.((udp|shm)\.\d+|ev\.\d+)$")
 
 
 def make_receive_threads_realtime(priority: int) -> list[dict[str, Any]]:
     """SCHED_FIFO ``priority`` (one below the control thread's, by the callers) for this process's DDS
-    receive threads, so samples from other processes (drivers, the other half of a split graph, the
-    channel over the network) are taken off the transport as they arrive even on a busy machine; they
-    only run when data arrives, unlike the DDS threads that stay SCHED_OTHER. Returns what was promoted
-    (empty with an RMW that names its threads otherwise)."""
+    receive threads and its event thread, so samples from other processes (drivers, the other half of a
+    split graph, the channel over the network) are taken off the transport as they arrive, and heartbeats,
+    acknowledgements and discovery go out on time, even on a busy machine; they run when data arrives or
+    a protocol timer fires. Returns what was promoted (empty with an RMW that names its threads otherwise)."""
     p = _check_priority(priority)
     done = []
     for t in thread_policies():

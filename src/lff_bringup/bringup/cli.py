@@ -67,7 +67,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         plan.rt_priority, plan.rt_reason = int(requested), f"--rt-priority {requested}"
     else:
         plan.rt_priority, plan.rt_reason = 0, "--rt-priority 0"
-    log(f"scheduling: SCHED_FIFO {plan.rt_priority} for the control threads, the DDS receive threads one below, "
+    log(f"scheduling: SCHED_FIFO {plan.rt_priority} for the control threads, the DDS receive and event threads one below, "
         "the other threads SCHED_OTHER "
         f"({plan.rt_reason})" if plan.rt_priority else f"scheduling: normal (SCHED_OTHER) ({plan.rt_reason})")
     stop = StopFlag()

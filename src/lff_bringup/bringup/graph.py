@@ -597,7 +597,7 @@ def run_node(argv: Sequence[str] | None = None) -> int:
                 status(next(iter(nodes)), str(exc))
                 return EXIT_STARTUP_ERROR
             print(f"[lff-node] {','.join(nodes)}: SCHED_FIFO {rt['priority']} on the control thread "
-                  f"(tid {rt['tid']}), {len(rx)} DDS receive threads one below, the other DDS threads "
+                  f"(tid {rt['tid']}), {len(rx)} DDS receive and event threads one below, the other DDS threads "
                   "SCHED_OTHER", file=sys.stderr, flush=True)
         freeze_gc()
         while rclpy.ok() and not stop.is_set():

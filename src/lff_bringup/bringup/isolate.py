@@ -92,6 +92,13 @@ def _fault_grace(state: RunState, sup: Any, watch: _MasterWatch | None, spin: An
         log(f"master_controller did not fall back within --fault-grace-s {grace:g} s ({why}); stopping the graph")
 
 
+def _group_priority(priority: int, group: Sequence[G.NodeSpec]) -> int:
+    """The recorder (a DDS recorder here: 15 topics at 1 kHz over reliable readers) runs real time too, or
+    its readers fall behind the publishers' history on a busy machine; 10 below the loop, so it never
+    delays a tick."""
+    return max(1, priority - 10) if G.RECORDER in group else priority
+
+
 def run_isolate(state: RunState) -> int:
     import rclpy
     from rclpy.context import Context
@@ -159,7 +166,7 @@ def run_isolate(state: RunState) -> int:
         cmd = [sys.executable, "-m", "lff_bringup.bringup.graph", "run", ",".join(spec.key for spec in group),
                "--stats-out", str(stats), "--status-out", str(Path(tmp.name) / f"{label}.status.json"),
                "--executor", plan.args.executor,
-               *(["--rt-priority", str(plan.rt_priority)] if plan.rt_priority and G.RECORDER not in group else []),
+               *(["--rt-priority", str(_group_priority(plan.rt_priority, group))] if plan.rt_priority else []),
                "--ros-args"]
         if len(group) == 1:
             cmd += ["-r", f"__node:={group[0].name}"]

@@ -94,7 +94,7 @@ def parse_args(argv: Sequence[str] | None) -> tuple[argparse.Namespace, list[str
     p.add_argument("--summary", type=Path, default=None, help=f"summary.json path when not recording (default {DEFAULT_SUMMARY})")
     p.add_argument("--rt-priority", default="auto", metavar="N|auto",
                    help="SCHED_FIFO priority N (1..99) for the nodes' control threads only, set once the nodes "
-                        "exist (the DDS receive threads one below, the other DDS threads SCHED_OTHER; needs root, "
+                        "exist (the DDS receive and event threads one below, the other DDS threads SCHED_OTHER; needs root, "
                         "CAP_SYS_NICE or ulimit -r); 0 = normal scheduling; auto (default) = 50 where the machine "
                         "permits it, else 0")
     p.add_argument("--match-timeout", type=float, default=30.0, help="bound of the wait for all peers [s]")
