@@ -238,6 +238,28 @@ if [[ $EUID -eq 0 ]] && command -v apt-get >/dev/null 2>&1; then
   fi
 fi
 
+# --- 6b. the live console (lff-console): uPlot from the npm registry (package-lock.json pinned), served from
+# src/lff_bringup/console/web/node_modules; and for its browser tests Debian's chromium + chromium-driver -----------
+WEB_DIR="$ROOT/src/lff_bringup/console/web"
+WEB_KEY="$(hash_of "npm" "$WEB_DIR/package.json" "$WEB_DIR/package-lock.json")"
+if ! stamp_ok console-web "$WEB_KEY" || [[ ! -f "$WEB_DIR/node_modules/uplot/dist/uPlot.iife.min.js" ]]; then
+  if command -v npm >/dev/null 2>&1; then
+    log "npm ci (the console's uPlot) in ${WEB_DIR#"$ROOT"/}"
+    (cd "$WEB_DIR" && npm ci --no-audit --no-fund --loglevel=error >/dev/null) || die "npm ci in $WEB_DIR failed"
+    stamp_set console-web "$WEB_KEY"
+  else
+    log "WARNING: no npm on PATH: lff-console cannot serve its plots until \`npm ci\` runs in $WEB_DIR"
+  fi
+fi
+if [[ $EUID -eq 0 ]] && command -v apt-get >/dev/null 2>&1; then
+  if ! command -v chromium >/dev/null 2>&1 || ! command -v chromedriver >/dev/null 2>&1; then
+    log "installing Debian packages for the console's browser tests: chromium chromium-driver"
+    (apt-get install -y --no-install-recommends chromium chromium-driver >/dev/null 2>&1 \
+      || { apt-get update >/dev/null 2>&1 && apt-get install -y --no-install-recommends chromium chromium-driver >/dev/null 2>&1; }) \
+      || log "could not install chromium: the console's browser tests will skip"
+  fi
+fi
+
 # --- 7. smoke check -------------------------------------------------------------------------------------
 "$ROOT/scripts/venv_exec.sh" python -c '
 import rclpy

@@ -27,7 +27,7 @@ import numpy as np
 from lff_bringup.bag.mcap_files import _MSG_HEADER, _decompress, _iter_records, _mcap_files, _summary
 from lff_bringup.bag.metadata import BagError
 
-__all__ = ["BagReader", "RawMessages", "read_bag"]
+__all__ = ["BagReader", "RawMessages", "read_bag", "decode_columns"]
 
 
 class _NotVectorizable(Exception):
@@ -574,3 +574,24 @@ def read_bag(path: str | os.PathLike[str], topics: Iterable[str] | None = None) 
     reader = BagReader(path)
     names = list(reader.topics) if topics is None else [t for t in topics if t in reader.topics]
     return {t: reader.arrays(t) for t in names}
+
+
+def decode_columns(messages: list[bytes], typename: str, typestore: Any) -> dict[str, np.ndarray]:
+    """Columns of serialized messages of one type (the :meth:`BagReader.arrays` decoding for messages that
+    are not in a bag, e.g. a live console's batch); vectorised, or one by one via rosbags if it must."""
+    sizes = np.fromiter((len(m) for m in messages), dtype=np.int64, count=len(messages))
+    starts = np.zeros(len(messages), dtype=np.int64)
+    if len(messages) > 1:
+        np.cumsum(sizes[:-1], out=starts[1:])
+    blob = b"".join(messages)
+    buf = np.frombuffer(blob, dtype=np.uint8)
+    raw = RawMessages("", typename, np.zeros(len(messages), np.int64), np.zeros(len(messages), np.int64), buf, blob,
+                      starts, sizes)
+    try:
+        if len(raw) and (np.any(sizes < 4) or np.any(buf[starts + 1] != 1) or np.any(buf[starts] != 0)):
+            raise _NotVectorizable("not little-endian plain CDR")
+        dec = _CdrColumns(blob, starts, sizes, typestore)
+        dec.compile(typename)
+        return dec.run()
+    except _NotVectorizable:
+        return BagReader._arrays_slow(raw, typestore)

@@ -1,0 +1,340 @@
+"""The console's two ROS threads, each with its own rclpy Context (the console is a process of its own;
+nothing here runs in the control process).
+
+- :class:`DataThread`: raw (serialized) subscriptions of the per-tick state topics, their bytes queued
+  for the server's batcher (no deserialisation in the callback); ``/lff/channel/stats`` raw too; the
+  latched ``/lff/estop``. An ``EventsExecutor`` spins them.
+- :class:`ControlThread`: a :class:`~lff_bringup.params.client.ParamSession` that discovers the lff nodes,
+  describes their parameters, follows ``/parameter_events``, sets values (already checked by the server
+  against the descriptors) and calls the ``~/estop``, ``~/reset`` and ``~/start`` Trigger services. The
+  server hands it jobs through a queue; answers and events come back through ``deliver(message)``, a
+  callable the server makes thread-safe.
+"""
+
+from __future__ import annotations
+
+import os
+import queue
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from ..bringup import graph as G
+from .protocol import ParamDesc
+from .streams import MASTER, SLAVE, TARGET
+
+__all__ = ["DataThread", "ControlThread", "LFF_NODES", "ESTOP_NODES", "param_desc"]
+
+STATE_TOPICS = {MASTER: G.T_MASTER_STATE, SLAVE: G.T_SLAVE_STATE, TARGET: G.T_TARGET}
+T_CHANNEL_STATS = "/lff/channel/stats"
+T_ESTOP = "/lff/estop"
+LFF_NODES = (*G.NODES, G.RECORDER.name)
+ESTOP_NODES = ("master_controller", "slave")  # the nodes with ~/estop and ~/reset (EstopInterface)
+START_NODE = "master_device_sim"
+
+
+def _ros_argv(prog: str, ros_args: Sequence[str]) -> list[str]:
+    args = [prog]
+    if ros_args:
+        if ros_args[0] != "--ros-args":
+            args.append("--ros-args")
+        args.extend(ros_args)
+    return args
+
+
+class DataThread:
+    """Subscriptions of the state topics in their own Context; ``queues[stream]`` hold raw CDR bytes."""
+
+    def __init__(self, ros_args: Sequence[str] = (), *, domain_id: int | None = None) -> None:
+        self.queues: dict[str, deque[bytes]] = {k: deque() for k in STATE_TOPICS}
+        self.channel: deque[bytes] = deque(maxlen=16)
+        self.estop_topic: bool | None = None
+        self.estop_stamp = 0.0
+        self._ros_args = list(ros_args)
+        self._domain_id = domain_id
+        self._stop = threading.Event()
+        self._ready = threading.Event()
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._run, name="lff-console-data", daemon=True)
+
+    def start(self, timeout: float = 10.0) -> None:
+        self._thread.start()
+        if not self._ready.wait(timeout):
+            raise RuntimeError("console data thread did not start")
+        if self._error is not None:
+            raise RuntimeError(f"console data thread failed: {self._error}") from self._error
+
+    def _run(self) -> None:
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.experimental import EventsExecutor
+        from rclpy.node import Node
+        from rclpy.signals import SignalHandlerOptions
+        from std_msgs.msg import Bool
+
+        from lff_common.qos import LATCHED_QOS, RECORDER_SUB_QOS
+        from lff_interfaces.msg import ChannelStats, MasterState, OperatorTarget, SlaveState
+
+        ctx = Context()
+        node = executor = None
+        try:
+            kwargs: dict[str, Any] = {}
+            if self._domain_id is not None:
+                kwargs["domain_id"] = self._domain_id
+            rclpy.init(args=_ros_argv("lff-console", self._ros_args), context=ctx,
+                       signal_handler_options=SignalHandlerOptions.NO, **kwargs)
+            node = Node(f"lff_console_{os.getpid()}", context=ctx, start_parameter_services=False,
+                        enable_rosout=False)
+            classes = {MASTER: MasterState, SLAVE: SlaveState, TARGET: OperatorTarget}
+            for stream, topic in STATE_TOPICS.items():
+                # raw: one bytes object per message, decoded batch-wise in the server (deque.append is atomic)
+                q = self.queues[stream]
+                node.create_subscription(classes[stream], topic, lambda data, q=q: q.append(data), RECORDER_SUB_QOS,
+                                         raw=True)
+            node.create_subscription(ChannelStats, T_CHANNEL_STATS, lambda data: self.channel.append(data), 10, raw=True)
+            node.create_subscription(Bool, T_ESTOP, self._on_estop, LATCHED_QOS)
+            self.node = node
+            executor = EventsExecutor(context=ctx)
+            executor.add_node(node)
+        except BaseException as exc:  # noqa: BLE001 - reported by start()
+            self._error = exc
+            self._ready.set()
+            ctx.try_shutdown()
+            return
+        self._ready.set()
+        try:
+            while not self._stop.is_set() and ctx.ok():
+                executor.spin_once(timeout_sec=0.1)
+        finally:
+            executor.shutdown()
+            node.destroy_node()
+            ctx.try_shutdown()
+
+    def _on_estop(self, msg: Any) -> None:
+        self.estop_topic = bool(msg.data)
+        self.estop_stamp = time.time()
+
+    def drain(self, stream: str) -> list[bytes]:
+        q = self.queues[stream]
+        n = len(q)
+        return [q.popleft() for _ in range(n)]
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=5.0)
+
+
+# ------------------------------------------------------------------------------------------- control
+def param_desc(name: str, descriptor: Any) -> ParamDesc:
+    """:class:`ParamDesc` of an ``rcl_interfaces/ParameterDescriptor``."""
+    from ..params.client import type_name
+
+    kind = type_name(descriptor.type).replace(" array", "_array").replace("boolean", "bool")
+    lo = hi = None
+    step = 0.0
+    if descriptor.floating_point_range:
+        r = descriptor.floating_point_range[0]
+        lo, hi, step = float(r.from_value), float(r.to_value), float(r.step)
+    elif descriptor.integer_range:
+        r = descriptor.integer_range[0]
+        lo, hi, step = float(r.from_value), float(r.to_value), float(r.step)
+    choices: tuple[str, ...] = ()
+    extra = descriptor.additional_constraints or ""
+    if extra.startswith("one of:"):
+        choices = tuple(c.strip() for c in extra[len("one of:"):].split(",") if c.strip())
+    return ParamDesc(name=name, type=kind, read_only=bool(descriptor.read_only), description=descriptor.description,
+                     min=lo, max=hi, step=step, choices=choices)
+
+
+class ControlThread:
+    """Parameters and services of the lff nodes, from one worker thread that owns a ParamSession."""
+
+    DISCOVERY_PERIOD_S = 1.0
+
+    def __init__(self, deliver: Callable[[dict[str, Any]], None], ros_args: Sequence[str] = (), *,
+                 domain_id: int | None = None, timeout: float = 3.0) -> None:
+        self.deliver = deliver
+        self._ros_args = list(ros_args)
+        self._domain_id = domain_id
+        self.timeout = timeout
+        self.jobs: queue.Queue[tuple[str, dict[str, Any], Any]] = queue.Queue(maxsize=64)
+        self.descs: dict[str, dict[str, ParamDesc]] = {}   # node -> name -> desc (read by the server thread)
+        self.values: dict[str, dict[str, Any]] = {}        # node -> name -> python value
+        self._clients: dict[str, Any] = {}
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="lff-console-control", daemon=True)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def submit(self, op: str, args: dict[str, Any], request_id: Any) -> bool:
+        """Queue a job; False when the queue is full (the server answers 'busy')."""
+        try:
+            self.jobs.put_nowait((op, args, request_id))
+            return True
+        except queue.Full:
+            return False
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=self.timeout + 5.0)
+
+    # -- worker ----------------------------------------------------------------------------------------
+    def _run(self) -> None:
+        from ..params.client import ParamSession
+
+        try:
+            session = ParamSession(self._ros_args, timeout=self.timeout, domain_id=self._domain_id,
+                                   node_name=f"lff_console_params_{os.getpid()}")
+            session.open()
+        except Exception as exc:  # noqa: BLE001
+            self.deliver({"type": "error", "message": f"parameter session failed: {exc}"})
+            return
+        self.session = session
+        next_discovery = 0.0
+        try:
+            while not self._stop.is_set():
+                now = time.monotonic()
+                if now >= next_discovery:
+                    self._discover()
+                    next_discovery = time.monotonic() + self.DISCOVERY_PERIOD_S
+                try:
+                    op, args, rid = self.jobs.get_nowait()
+                except queue.Empty:
+                    session.spin_once(0.05)
+                    continue
+                try:
+                    self._job(op, args, rid)
+                except Exception as exc:  # noqa: BLE001 - reported to the page, the worker goes on
+                    self.deliver({"type": "result", "id": rid, "op": op, "ok": False,
+                                  "message": f"{type(exc).__name__}: {exc}"})
+        finally:
+            session.close()
+
+    def _discover(self) -> None:
+        try:
+            found = self.session.node.get_node_names_and_namespaces()
+        except Exception:  # noqa: BLE001
+            return
+        present = set()
+        for name, ns in found:
+            if name in LFF_NODES:
+                full = f"{ns.rstrip('/')}/{name}"
+                present.add(full)
+                if full not in self._clients:
+                    self._describe(full)
+        for gone in [n for n in self._clients if n not in present]:
+            # a node that left the graph: its widgets go (they come back with it)
+            self._clients.pop(gone).close()
+            self.descs.pop(gone, None)
+            self.values.pop(gone, None)
+            self.deliver({"type": "node_gone", "node": gone})
+
+    def _describe(self, node: str) -> None:
+        from ..params.client import ParamClientError, value_to_python
+
+        client = self.session.client(node)
+        try:
+            infos = client.describe_all()
+        except ParamClientError as exc:
+            self.deliver({"type": "error", "message": f"{node}: {exc}"})
+            client.close()
+            return
+        self._clients[node] = client
+        descs = {n: param_desc(n, i.descriptor) for n, i in infos.items()}
+        values = {n: _plain(value_to_python(i.value)) for n, i in infos.items()}
+        self.descs[node] = descs
+        self.values[node] = values
+        client.on_parameter_event(lambda event, node=node: self._on_event(node, event))
+        self.deliver(self.params_message(node))
+
+    def params_message(self, node: str) -> dict[str, Any]:
+        descs = self.descs.get(node, {})
+        values = self.values.get(node, {})
+        return {"type": "params", "node": node,
+                "params": [{**d.to_json(), "value": values.get(n)} for n, d in sorted(descs.items())]}
+
+    def _on_event(self, node: str, event: Any) -> None:
+        from ..params.client import value_to_python
+
+        changed = {}
+        for p in list(event.changed_parameters) + list(event.new_parameters):
+            value = _plain(value_to_python(p.value))
+            self.values.setdefault(node, {})[p.name] = value
+            changed[p.name] = value
+        if changed:
+            self.deliver({"type": "param_event", "node": node, "changed": changed})
+
+    def _job(self, op: str, args: dict[str, Any], rid: Any) -> None:
+        if op == "set_param":
+            self._set(args["node"], args["name"], args["value"], rid)
+        elif op == "refresh_params":
+            self._clients.pop(args["node"], None)
+            self._describe(args["node"])
+            self.deliver({"type": "result", "id": rid, "op": op, "ok": True, "message": "refreshed"})
+        elif op in ("estop", "reset"):
+            self._trigger_all(op, rid)
+        elif op == "start":
+            ok, message = self._trigger(f"/{START_NODE}/start")
+            self.deliver({"type": "result", "id": rid, "op": op, "ok": ok, "message": message})
+
+    def _set(self, node: str, name: str, value: Any, rid: Any) -> None:
+        from rcl_interfaces.msg import Parameter as ParameterMsg
+
+        from ..params.client import coerce_value, value_from_python, value_to_python
+
+        client = self._clients[node]
+        desc = self.descs[node][name]
+        msg_value = value_from_python(value)
+        declared = {"bool": 1, "integer": 2, "double": 3, "string": 4, "byte_array": 5, "bool_array": 6,
+                    "integer_array": 7, "double_array": 8, "string_array": 9}[desc.type]
+        msg_value = coerce_value(msg_value, declared)
+        outcome = client.set_parameters([ParameterMsg(name=name, value=msg_value)])[0]
+        current = _plain(value_to_python(client.get_value(name)))
+        self.values.setdefault(node, {})[name] = current
+        self.deliver({"type": "result", "id": rid, "op": "set_param", "node": node, "name": name,
+                      "ok": outcome.successful, "value": current,
+                      "message": "set" if outcome.successful else f"{node} refused: {outcome.reason}"})
+
+    def _trigger(self, service: str) -> tuple[bool, str]:
+        from std_srvs.srv import Trigger
+
+        node = self.session.node
+        client = node.create_client(Trigger, service)
+        try:
+            deadline = time.monotonic() + self.timeout
+            while not client.service_is_ready():
+                if time.monotonic() > deadline:
+                    return False, f"{service}: service not available"
+                self.session.spin_once(0.02)
+            future = client.call_async(Trigger.Request())
+            while not future.done():
+                if time.monotonic() > deadline:
+                    future.cancel()
+                    return False, f"{service}: no answer within {self.timeout:.1f} s"
+                self.session.spin_once(0.02)
+            res = future.result()
+            return bool(res.success), f"{service}: {res.message}"
+        finally:
+            node.destroy_client(client)
+
+    def _trigger_all(self, op: str, rid: Any) -> None:
+        targets = sorted(n for n in self._clients if n.rsplit("/", 1)[-1] in ESTOP_NODES)
+        if not targets:
+            targets = [f"/{n}" for n in ESTOP_NODES]
+        results = [self._trigger(f"{n}/{op}") for n in targets]
+        ok = all(r[0] for r in results)
+        self.deliver({"type": "result", "id": rid, "op": op, "ok": ok, "message": "; ".join(r[1] for r in results)})
+
+
+def _plain(value: Any) -> Any:
+    """JSON-safe parameter value (NaN/Inf as strings, bytes as ints)."""
+    if isinstance(value, float) and value != value:
+        return "nan"
+    if isinstance(value, float) and value in (float("inf"), float("-inf")):
+        return "inf" if value > 0 else "-inf"
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    return value

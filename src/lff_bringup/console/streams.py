@@ -1,0 +1,396 @@
+"""What the console computes from the state topics; ROS-free (numpy, the bag reader's CDR decoder).
+
+- :class:`StreamDecoder`: serialized ``MasterState`` / ``SlaveState`` / ``OperatorTarget`` (a batch of
+  CDR byte strings, as a raw subscription hands them over) into float64 columns, vectorised
+  (:func:`lff_bringup.bag.reader.decode_columns`), ``ChannelStats`` one by one (1 Hz);
+- :class:`TickStats`: a node's loop as the stamps of its per-tick topic show it: rate, late ticks (a
+  period over 1.5 nominal periods, the nodes' own definition), missed periods, and samples that did not
+  reach the console (gaps in ``seq``);
+- :class:`RunningRmse`: the Fig. 15 number so far, RMSE(F_e - F_h) per trajectory phase: the slave's F_e
+  interpolated at the master's tick times, the phase from the operator target (``free`` / ``contact``;
+  ``all`` without a target, e.g. on hardware), only while the trajectory runs;
+- :class:`Batcher`: samples in, one batch frame out every ~33 ms with every sample since the last one
+  (:func:`lff_bringup.console.protocol.pack_batch`), and the status the panels show.
+
+Only the first axis of the per-DoF arrays is sent (n_dof 1 is the paper's x axis; for 6 DoF the console
+shows force/linear x).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from ..bag.reader import decode_columns
+from .protocol import pack_batch
+
+__all__ = [
+    "MASTER",
+    "SLAVE",
+    "TARGET",
+    "MASTER_STATES",
+    "STREAM_TYPES",
+    "FIELDS",
+    "StreamDecoder",
+    "TickStats",
+    "RunningRmse",
+    "Batcher",
+    "lff_typestore",
+    "channel_summary",
+]
+
+MASTER, SLAVE, TARGET = "m", "s", "d"
+STREAM_TYPES = {
+    MASTER: "lff_interfaces/msg/MasterState",
+    SLAVE: "lff_interfaces/msg/SlaveState",
+    TARGET: "lff_interfaces/msg/OperatorTarget",
+}
+CHANNEL_STATS_TYPE = "lff_interfaces/msg/ChannelStats"
+MASTER_STATES = ("waiting", "ready", "active", "fault", "estop", "stopping")
+
+# browser field -> message field, per stream (the order is the frame's order)
+FIELDS: dict[str, dict[str, str]] = {
+    MASTER: {"seq": "seq", "state": "state", "alpha": "alpha", "alpha_dot": "alpha_dot", "gamma": "gamma",
+             "p_obs": "p_obs", "e_gain": "e_obs_gain", "w_m": "e_obs_channel", "beta": "beta", "f_h": "f_h",
+             "f_e": "f_e", "f_m": "f_m", "u": "force_command", "x_m": "position", "v_m": "velocity",
+             "pc": "pc_active", "rej": "rejected_samples"},
+    SLAVE: {"seq": "seq", "x_cmd": "x_cmd", "x_ref": "x_ref", "x_s": "position", "v_s": "velocity", "f_c": "f_c",
+            "f_e": "f_e", "w_s": "e_obs_channel", "pc": "pc_active"},
+    TARGET: {"x_d": "position", "v_d": "velocity", "phase": "phase", "traj_t": "trajectory_time"},
+}
+PHASES = ("free", "contact")
+LATE_FACTOR = 1.5  # a tick is late when its period exceeds 1.5 nominal periods (lff_common.node_support)
+F_REF_N = 20.0     # nRMSE = RMSE / 20 N (docs/reproduction.md)
+
+
+def lff_typestore() -> Any:
+    """A rosbags type store with the Jazzy types and lff_interfaces' installed definitions."""
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    from ..bag.metadata import MessageDefinitionSource
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    source = MessageDefinitionSource()
+    types: dict[str, Any] = {}
+    for name in (*STREAM_TYPES.values(), CHANNEL_STATS_TYPE, "lff_interfaces/msg/PortEnergy"):
+        _, text = source.full_text(name)
+        types.update({k: v for k, v in get_types_from_msg(text, name).items() if k not in store.fielddefs})
+    store.register(types)
+    return store
+
+
+def _first_axis(col: np.ndarray, n: int) -> np.ndarray:
+    """Column of a per-DoF array field -> its first entry per message (NaN where the array is empty)."""
+    if col.dtype != object:
+        col = np.asarray(col)
+        if col.ndim == 1:
+            return col.astype(np.float64)
+        if col.shape[1] == 0:
+            return np.full(n, math.nan)
+        return col[:, 0].astype(np.float64)
+    return np.array([float(r[0]) if len(r) else math.nan for r in col], dtype=np.float64)
+
+
+def _strings(col: np.ndarray) -> list[str]:
+    out = []
+    for v in col.tolist():
+        out.append(v.decode("utf-8", "replace") if isinstance(v, bytes) else str(v))
+    return out
+
+
+class StreamDecoder:
+    """Serialized state messages -> ``(t [s, header stamp], {field: float64 column}, {text fields})``."""
+
+    def __init__(self, typestore: Any | None = None) -> None:
+        self.store = typestore if typestore is not None else lff_typestore()
+
+    def from_columns(self, stream: str, cols: Mapping[str, np.ndarray]) -> tuple[np.ndarray, dict[str, np.ndarray], dict[str, list[str]]]:
+        """The same from bag-reader columns (``--bag``)."""
+        n = int(np.asarray(cols["header.stamp.sec"]).size)
+        t = np.asarray(cols["header.stamp.sec"], dtype=np.float64) + np.asarray(cols["header.stamp.nanosec"], dtype=np.float64) * 1e-9
+        fields: dict[str, np.ndarray] = {}
+        text: dict[str, list[str]] = {}
+        for out, src in FIELDS[stream].items():
+            col = cols[src]
+            if stream == MASTER and out == "state":
+                names = _strings(np.asarray(col))
+                text["state"] = names
+                fields[out] = np.array([MASTER_STATES.index(s) if s in MASTER_STATES else -1 for s in names], np.float64)
+            elif stream == TARGET and out == "phase":
+                names = _strings(np.asarray(col))
+                fields[out] = np.array([1.0 if s == "contact" else 0.0 for s in names])
+            else:
+                fields[out] = _first_axis(np.asarray(col), n)
+        if stream == MASTER:
+            text["fault_reason"] = _strings(np.asarray(cols["fault_reason"]))
+            text["gain_schedule"] = _strings(np.asarray(cols["gain_schedule"]))
+            text["passivity_method"] = _strings(np.asarray(cols["passivity_method"]))
+        return t, fields, text
+
+    def decode(self, stream: str, messages: list[bytes]) -> tuple[np.ndarray, dict[str, np.ndarray], dict[str, list[str]]]:
+        return self.from_columns(stream, decode_columns(messages, STREAM_TYPES[stream], self.store))
+
+    def channel_stats(self, data: bytes) -> Any:
+        return self.store.deserialize_cdr(data, CHANNEL_STATS_TYPE)
+
+
+def channel_summary(msg: Any) -> dict[str, Any]:
+    """Per direction: configured and measured delay [s], received / forwarded / dropped, loss [1]."""
+    out: dict[str, Any] = {}
+    for i, direction in enumerate(list(msg.directions)):
+        d = out.setdefault(direction, {"configured": [], "mean": [], "p99": [], "received": 0, "forwarded": 0,
+                                       "dropped": 0})
+        d["configured"].append(float(msg.configured_delay[i]))
+        if float(msg.measured_delay_mean[i]) > 0:
+            d["mean"].append(float(msg.measured_delay_mean[i]))
+            d["p99"].append(float(msg.measured_delay_p99[i]))
+        d["received"] += int(msg.received[i])
+        d["forwarded"] += int(msg.forwarded[i])
+        d["dropped"] += int(msg.dropped[i])
+    for d in out.values():
+        for key in ("configured", "mean", "p99"):
+            vals = d[key]
+            d[key] = (max(vals) if key == "p99" else sum(vals) / len(vals)) if vals else None
+        d["loss"] = d["dropped"] / d["received"] if d["received"] else 0.0
+    return out
+
+
+class TickStats:
+    """A node's tick timing as seen from the stamps of the topic it publishes once per tick."""
+
+    def __init__(self, period_s: float = 1e-3, window_s: float = 1.0) -> None:
+        self.period = float(period_s)
+        self.window = float(window_s)
+        self.samples = 0
+        self.intervals = 0
+        self.late = 0
+        self.missed = 0
+        self.seq_gaps = 0
+        self._last_t = math.nan
+        self._last_seq: int | None = None
+        self._recent = np.zeros(0)
+        self._recent_late = np.zeros(0, dtype=bool)
+        self.arrived = math.nan  # time.monotonic() of the newest batch with samples
+
+    def update(self, t: np.ndarray, seq: np.ndarray | None = None) -> None:
+        if t.size == 0:
+            return
+        self.arrived = time.monotonic()
+        self.samples += int(t.size)
+        tt = np.concatenate(([self._last_t], t)) if math.isfinite(self._last_t) else t
+        dt = np.diff(tt)
+        late = dt > LATE_FACTOR * self.period
+        self.intervals += int(dt.size)
+        self.late += int(late.sum())
+        self.missed += int(np.maximum(np.rint(dt / self.period) - 1, 0).sum()) if dt.size else 0
+        self._last_t = float(t[-1])
+        if seq is not None and seq.size:
+            s = seq.astype(np.int64)
+            ss = np.concatenate(([self._last_seq], s)) if self._last_seq is not None else s
+            steps = np.diff(ss)
+            self.seq_gaps += int(np.maximum(steps - 1, 0).sum())
+            self._last_seq = int(s[-1])
+        # the last window of stamps (rate, recent late fraction)
+        self._recent = np.concatenate((self._recent, t))
+        self._recent_late = np.concatenate((self._recent_late, late[-t.size:] if late.size >= t.size else
+                                            np.concatenate((np.zeros(t.size - late.size, bool), late))))
+        keep = self._recent > self._last_t - self.window
+        self._recent = self._recent[keep]
+        self._recent_late = self._recent_late[keep]
+
+    def summary(self) -> dict[str, Any]:
+        n = self._recent.size
+        span = float(self._recent[-1] - self._recent[0]) if n > 1 else 0.0
+        return {
+            "samples": self.samples,
+            "rate_hz": (n - 1) / span if span > 0 else None,
+            "late": self.late,
+            "late_fraction": self.late / self.intervals if self.intervals else None,
+            "late_recent": float(self._recent_late.mean()) if n else None,
+            "missed": self.missed,
+            "seq_gaps": self.seq_gaps,
+            "silent_s": (time.monotonic() - self.arrived) if math.isfinite(self.arrived) else None,
+        }
+
+
+class RunningRmse:
+    """RMSE(F_e - F_h) per phase over the samples seen so far (paper Fig. 15), updated batch by batch.
+
+    A master sample is used once the slave and the target streams have passed its time (so F_e is
+    interpolated, never extrapolated); without any target sample the phase is ``all``."""
+
+    def __init__(self, tail_s: float = 2.0) -> None:
+        self.tail_s = tail_s
+        self.sum_sq: dict[str, float] = {}
+        self.count: dict[str, int] = {}
+        self._m_t = np.zeros(0)
+        self._m_fh = np.zeros(0)
+        self._s_t = np.zeros(0)
+        self._s_fe = np.zeros(0)
+        self._d_t = np.zeros(0)
+        self._d_phase = np.zeros(0)
+        self._d_tt = np.zeros(0)
+        self.has_target = False
+
+    def reset(self) -> None:
+        self.__init__(self.tail_s)  # type: ignore[misc]
+
+    def add(self, master: tuple[np.ndarray, np.ndarray] | None = None, slave: tuple[np.ndarray, np.ndarray] | None = None,
+            target: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> None:
+        if master is not None and master[0].size:
+            self._m_t = np.concatenate((self._m_t, master[0]))
+            self._m_fh = np.concatenate((self._m_fh, master[1]))
+        if slave is not None and slave[0].size:
+            self._s_t = np.concatenate((self._s_t, slave[0]))
+            self._s_fe = np.concatenate((self._s_fe, slave[1]))
+        if target is not None and target[0].size:
+            self.has_target = True
+            self._d_t = np.concatenate((self._d_t, target[0]))
+            self._d_phase = np.concatenate((self._d_phase, target[1]))
+            self._d_tt = np.concatenate((self._d_tt, target[2]))
+        self._consume()
+
+    def _consume(self) -> None:
+        if self._m_t.size == 0 or self._s_t.size < 2:
+            return
+        horizon = self._s_t[-1]
+        if self.has_target:
+            horizon = min(horizon, self._d_t[-1])
+        ready = self._m_t <= horizon
+        if not ready.any():
+            return
+        t = self._m_t[ready]
+        fh = self._m_fh[ready]
+        inside = t >= self._s_t[0]
+        t, fh = t[inside], fh[inside]
+        if t.size:
+            fe = np.interp(t, self._s_t, self._s_fe)
+            err2 = (fe - fh) ** 2
+            if self.has_target:
+                idx = np.clip(np.searchsorted(self._d_t, t, side="right") - 1, 0, self._d_t.size - 1)
+                running = self._d_tt[idx] >= 0.0
+                phase = self._d_phase[idx]
+                for code, name in enumerate(PHASES):
+                    sel = running & (phase == code) & np.isfinite(err2)
+                    self._acc(name, err2[sel])
+            else:
+                self._acc("all", err2[np.isfinite(err2)])
+        self._m_t, self._m_fh = self._m_t[~ready], self._m_fh[~ready]
+        cut = horizon - self.tail_s
+        keep_s = self._s_t >= cut
+        keep_s[-2:] = True
+        self._s_t, self._s_fe = self._s_t[keep_s], self._s_fe[keep_s]
+        if self.has_target:
+            keep_d = self._d_t >= cut
+            keep_d[-1:] = True
+            self._d_t, self._d_phase, self._d_tt = self._d_t[keep_d], self._d_phase[keep_d], self._d_tt[keep_d]
+
+    def _acc(self, name: str, err2: np.ndarray) -> None:
+        if err2.size:
+            self.sum_sq[name] = self.sum_sq.get(name, 0.0) + float(err2.sum())
+            self.count[name] = self.count.get(name, 0) + int(err2.size)
+
+    def summary(self) -> dict[str, Any]:
+        out = {}
+        for name, n in self.count.items():
+            rmse = math.sqrt(self.sum_sq[name] / n)
+            out[name] = {"rmse": rmse, "nrmse": rmse / F_REF_N, "samples": n}
+        return out
+
+
+class Batcher:
+    """Collects decoded samples between two frames; :meth:`frame` packs them all, plus the status."""
+
+    def __init__(self) -> None:
+        self.t0: float | None = None
+        self.seq = 0
+        self._pending: dict[str, list[tuple[np.ndarray, dict[str, np.ndarray]]]] = {k: [] for k in FIELDS}
+        self.stats = {MASTER: TickStats(), SLAVE: TickStats(), TARGET: TickStats()}
+        self.rmse = RunningRmse()
+        self.master_text: dict[str, str] = {}
+        self.reset_pending = False
+
+    def reset(self, t0: float | None = None) -> None:
+        """Forget everything (a replay seek): the next frame tells the browser to clear its plots."""
+        self.t0 = t0
+        self._pending = {k: [] for k in FIELDS}
+        self.stats = {MASTER: TickStats(), SLAVE: TickStats(), TARGET: TickStats()}
+        self.rmse = RunningRmse()
+        self.reset_pending = True
+
+    def set_period(self, stream: str, period_s: float) -> None:
+        if period_s > 0 and math.isfinite(period_s):
+            self.stats[stream].period = period_s
+
+    def add(self, stream: str, t: np.ndarray, fields: dict[str, np.ndarray], text: Mapping[str, Sequence[str]] | None = None) -> None:
+        if t.size == 0:
+            return
+        order = np.argsort(t, kind="stable")
+        if np.any(order != np.arange(t.size)):
+            t = t[order]
+            fields = {k: v[order] for k, v in fields.items()}
+        if self.t0 is None:
+            self.t0 = float(t[0])
+        self._pending[stream].append((t, fields))
+        self.stats[stream].update(t, fields.get("seq"))
+        if stream == MASTER:
+            self.rmse.add(master=(t, fields["f_h"]))
+            if text:
+                for key, vals in text.items():
+                    if vals:
+                        self.master_text[key] = vals[-1]
+        elif stream == SLAVE:
+            self.rmse.add(slave=(t, fields["f_e"]))
+        elif stream == TARGET:
+            self.rmse.add(target=(t, fields["phase"], fields["traj_t"]))
+
+    def pending_samples(self) -> int:
+        return sum(p[0].size for parts in self._pending.values() for p in parts)
+
+    def frame(self, status: Mapping[str, Any]) -> bytes:
+        """Every pending sample (times relative to ``t0``) and the status, as one batch frame."""
+        columns: list[tuple[str, str, np.ndarray]] = []
+        counts = {}
+        for stream, names in FIELDS.items():
+            parts = self._pending[stream]
+            if not parts:
+                counts[stream] = 0
+                continue
+            t = np.concatenate([p[0] for p in parts]) - (self.t0 or 0.0)
+            counts[stream] = int(t.size)
+            columns.append((stream, "t", t))
+            for name in names:
+                columns.append((stream, name, np.concatenate([p[1][name] for p in parts])))
+        self._pending = {k: [] for k in FIELDS}
+        self.seq += 1
+        header = {
+            "type": "batch",
+            "seq": self.seq,
+            "t0": self.t0,
+            "reset": self.reset_pending,
+            "counts": counts,
+            "status": _jsonable({
+                **status,
+                "master": self.master_text,
+                "streams": {k: s.summary() for k, s in self.stats.items()},
+                "rmse": self.rmse.summary(),
+            }),
+        }
+        self.reset_pending = False
+        return pack_batch(header, columns)
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, Mapping):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, (np.floating, np.integer, np.bool_)):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
