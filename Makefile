@@ -40,7 +40,8 @@ test: setup
 run: setup
 	@d="$(RUN_DIR)"; d="$${d:-results/run-$$(date +%Y%m%d-%H%M%S)}"; \
 	$(RUN) lff-bringup --record "$$d" $(RUN_ARGS) && \
-	$(RUN) lff-analyze "$$d" --out "$$d/analysis" && echo "figures and metrics from the bag: $$d/analysis"
+	$(RUN) lff-analyze "$$d" --out "$$d/analysis" && echo "figures and metrics from the bag: $$d/analysis" && \
+	echo "open the console on this bag: $(RUN) lff-console --bag $$d"
 
 # The deterministic offline reproduction of the paper's experiments (results.json, CSV, figures, claims).
 experiment: setup

@@ -31,6 +31,7 @@ from collections.abc import Sequence
 
 from ..config import ConfigError
 from .compose import run_compose
+from .console_proc import start_console, stop_console
 from .isolate import run_isolate
 from .monitor import live_metrics
 from .plan import EXIT_CONFIG, Plan, StartupError, log, parse_args, prepare
@@ -57,6 +58,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                   "needs root, CAP_SYS_NICE or an rtprio limit (ulimit -r)", file=sys.stderr)
             return EXIT_CONFIG
         log(f"SCHED_FIFO priority {plan.args.rt_priority} (inherited by the node processes and DDS threads)")
+    console = start_console(plan.args.console, ros_args=plan.ros_args) if plan.args.console is not None else None
     stop = StopFlag()
     state = RunState(plan, stop)
     log(f"{plan.args.mode} / {plan.args.layout} / method {plan.method[0]}/{plan.method[1]} / nodes "
@@ -65,6 +67,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         code = run_compose(state) if plan.args.layout == "compose" else run_isolate(state)  # isolate/split/groups
     finally:
         stop.restore()
+        if console is not None:
+            stop_console(console)
     if stop.is_set() and not state.failure:
         state.status = f"stopped by {stop.signal_name}"
     summary = build_summary(state)

@@ -103,7 +103,12 @@ def parse_args(argv: Sequence[str] | None) -> tuple[argparse.Namespace, list[str
                         "the device running until the master has fallen back, at most S seconds, before stopping "
                         f"the graph (default {FAULT_GRACE_S:g})")
     p.add_argument("--quiet", action="store_true", help="no summary table on stdout")
+    p.add_argument("--console", type=int, nargs="?", const=8080, default=None, metavar="PORT",
+                   help="also start lff-console (the live console in the browser) on PORT (default 8080), as its "
+                        "own process on localhost (docs/console.md)")
     a = p.parse_args(argv)
+    if a.console is not None and not 0 <= a.console <= 65535:
+        p.error(f"--console {a.console}: the port must be 0 .. 65535")
     return a, ros_args
 
 

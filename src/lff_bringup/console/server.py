@@ -126,8 +126,9 @@ class LiveSource:
 
 
 class _Client:
-    def __init__(self, ws: web.WebSocketResponse, maxlen: int) -> None:
+    def __init__(self, ws: web.WebSocketResponse, maxlen: int, peer: Any = None) -> None:
         self.ws = ws
+        self.peer = peer
         self.queue = ClientQueue(maxlen)
         self.wake = asyncio.Event()
         self.reported_dropped = 0
@@ -192,7 +193,8 @@ class ConsoleServer:
         return web.json_response({
             "mode": self.source.mode, "frames": self.frames, "frame_bytes": self.frame_bytes,
             "tick_cpu_s": self.tick_cpu_s,
-            "clients": [{"queued": len(c.queue), "queued_bytes": c.queue.bytes, "dropped": c.queue.dropped}
+            "clients": [{"peer": list(c.peer or ()), "queued": len(c.queue), "queued_bytes": c.queue.bytes,
+                         "dropped": c.queue.dropped}
                         for c in self.clients],
         })
 
@@ -202,7 +204,7 @@ class ConsoleServer:
             raise web.HTTPForbidden(text="bad or missing token")
         ws = web.WebSocketResponse(heartbeat=5.0, max_msg_size=64 * 1024)
         await ws.prepare(request)
-        client = _Client(ws, self.queue_len)
+        client = _Client(ws, self.queue_len, request.transport.get_extra_info("peername") if request.transport else None)
         self.clients.add(client)
         writer = asyncio.ensure_future(self._writer(client))
         try:

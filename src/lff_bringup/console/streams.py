@@ -223,6 +223,8 @@ class RunningRmse:
     A master sample is used once the slave and the target streams have passed its time (so F_e is
     interpolated, never extrapolated); without any target sample the phase is ``all``."""
 
+    NO_TARGET_AFTER_S = 2.0
+
     def __init__(self, tail_s: float = 2.0) -> None:
         self.tail_s = tail_s
         self.sum_sq: dict[str, float] = {}
@@ -235,6 +237,7 @@ class RunningRmse:
         self._d_phase = np.zeros(0)
         self._d_tt = np.zeros(0)
         self.has_target = False
+        self._no_target = False
 
     def reset(self) -> None:
         self.__init__(self.tail_s)  # type: ignore[misc]
@@ -257,6 +260,10 @@ class RunningRmse:
     def _consume(self) -> None:
         if self._m_t.size == 0 or self._s_t.size < 2:
             return
+        if not self.has_target and not self._no_target:
+            if self._m_t[-1] - self._m_t[0] < self.NO_TARGET_AFTER_S:
+                return  # a target may still come (it starts with the device sim): wait before calling it "all"
+            self._no_target = True
         horizon = self._s_t[-1]
         if self.has_target:
             horizon = min(horizon, self._d_t[-1])

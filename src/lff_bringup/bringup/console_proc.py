@@ -1,0 +1,57 @@
+"""``lff-bringup --console [PORT]``: lff-console beside the graph, as its own process (it must never share
+the control loop's GIL), started before the nodes and stopped after them.
+
+The console is started as ``python -m lff_bringup.console`` (bringup does not import it: docs/architecture.md,
+rule 6) in its own process group, with the normal scheduling policy even under ``--rt-priority`` (an observer
+must not compete with the loop at real-time priority) and a nice value of +5.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+from collections.abc import Sequence
+
+from .plan import log
+
+__all__ = ["start_console", "stop_console", "CONSOLE_NICE"]
+
+CONSOLE_NICE = 5
+
+
+def _demote() -> None:  # runs in the child before exec
+    try:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    except (OSError, AttributeError):
+        pass
+    try:
+        os.nice(CONSOLE_NICE)
+    except OSError:
+        pass
+
+
+def start_console(port: int, *, ros_args: Sequence[str] = (), host: str = "127.0.0.1") -> subprocess.Popen[bytes]:
+    cmd = [sys.executable, "-m", "lff_bringup.console", "--port", str(port), "--host", host]
+    if ros_args:
+        cmd += ["--ros-args", *ros_args]
+    proc = subprocess.Popen(cmd, preexec_fn=_demote, start_new_session=True)  # noqa: PLW1509 - no threads yet
+    log(f"lff-console started (pid {proc.pid}) on http://{host}:{port}/")
+    return proc
+
+
+def stop_console(proc: subprocess.Popen[bytes], timeout: float = 5.0) -> int | None:
+    """SIGINT, then SIGKILL after ``timeout``; returns the exit code."""
+    if proc.poll() is None:
+        try:
+            os.killpg(proc.pid, signal.SIGINT)
+            proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(timeout=timeout)
+        except ProcessLookupError:
+            pass
+    if proc.returncode not in (0, None, -signal.SIGINT):
+        log(f"lff-console exited with {proc.returncode}")
+    return proc.returncode
