@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import asyncio
 import hmac
+import os
 import json
 import math
 import time
@@ -191,7 +192,7 @@ class ConsoleServer:
         if not self._authorised(request):
             raise web.HTTPForbidden()
         return web.json_response({
-            "mode": self.source.mode, "frames": self.frames, "frame_bytes": self.frame_bytes,
+            "mode": self.source.mode, "pid": os.getpid(), "frames": self.frames, "frame_bytes": self.frame_bytes,
             "tick_cpu_s": self.tick_cpu_s,
             "clients": [{"peer": list(c.peer or ()), "queued": len(c.queue), "queued_bytes": c.queue.bytes,
                          "dropped": c.queue.dropped}

@@ -497,6 +497,16 @@
       return null;
     },
     drawn(chart) { const p = plots[chart]; return p && p.drawn ? p.drawn.map((a) => Array.from(a)) : null; },
+    // draw now and return, for one chart, the newest sample of a stream and the last drawn column of a series
+    drawNow(chart, stream, series) {
+      draw();
+      const p = plots[chart], d = p.drawn, k = 1 + p.cfg.lines.findIndex((l) => l[1] === series && l[0] === stream);
+      let c = d[k].length - 1;
+      while (c > 0 && d[k][c] === null) c--;
+      const col = Math.floor(c / 2);
+      return { latest: this.latest(stream), lo: Math.min(d[k][2 * col], d[k][2 * col + 1]),
+               hi: Math.max(d[k][2 * col], d[k][2 * col + 1]), x: d[0][c], tMax: st.tMax };
+    },
     perf() {
       const a = st.perf.slice().sort((x, y) => x - y);
       const q = (f) => (a.length ? a[Math.floor(f * (a.length - 1))] : null);
