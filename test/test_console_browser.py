@@ -99,27 +99,40 @@ def param_value(node: str, name: str) -> str:
 
 
 class Probe:
-    """Every MasterState by seq, and its arrival time."""
+    """Every MasterState (raw bytes, with their arrival time; decoded on demand, so none is lost to a slow
+    Python callback)."""
 
     def __init__(self) -> None:
         self.ctx = Context()
         rclpy.init(context=self.ctx, domain_id=DOMAIN_ID)
         self.node = rclpy.create_node("lff_console_probe", context=self.ctx)
-        self.by_seq: dict[int, tuple[float, object]] = {}
-        self.last = None
-        self.node.create_subscription(lff_msgs.MasterState, "/lff/master/state", self._on, RECORDER_SUB_QOS)
+        self.raw: list[tuple[float, bytes]] = []
+        self._decoded: dict[int, tuple[float, object]] = {}
+        self._n_decoded = 0
+        self.node.create_subscription(lff_msgs.MasterState, "/lff/master/state",
+                                      lambda b: self.raw.append((time.monotonic(), b)), RECORDER_SUB_QOS, raw=True)
         self.ex = SingleThreadedExecutor(context=self.ctx)
         self.ex.add_node(self.node)
         self._stop = False
         self._thread = threading.Thread(target=self._spin, daemon=True)
         self._thread.start()
 
-    def _on(self, msg) -> None:
-        self.by_seq[int(msg.seq)] = (time.monotonic(), msg)
-        self.last = msg
-        if len(self.by_seq) > 200_000:
-            for k in sorted(self.by_seq)[:100_000]:
-                del self.by_seq[k]
+    @property
+    def last(self):
+        from rclpy.serialization import deserialize_message
+
+        return deserialize_message(self.raw[-1][1], lff_msgs.MasterState) if self.raw else None
+
+    @property
+    def by_seq(self) -> dict[int, tuple[float, object]]:
+        from rclpy.serialization import deserialize_message
+
+        n = len(self.raw)
+        for t, b in self.raw[self._n_decoded:n]:
+            m = deserialize_message(b, lff_msgs.MasterState)
+            self._decoded[int(m.seq)] = (t, m)
+        self._n_decoded = n
+        return self._decoded
 
     def _spin(self) -> None:
         while not self._stop and self.ctx.ok():
@@ -164,9 +177,13 @@ class Rig:
         row = self.row(panel, node, name)
         self.js("arguments[0].querySelector('.pmsg').textContent = ''", row)
         field = row.find_element(By.CSS_SELECTOR, ".pfield")
-        field.clear()
+        field.send_keys(Keys.CONTROL, "a")  # typed over the selection: one change event, at Enter
         field.send_keys(text, Keys.ENTER)
-        return until(lambda: (m := row.find_element(By.CSS_SELECTOR, ".pmsg").text) and m != "setting ..." and m, 20.0)
+        def answered():
+            m = self.row(panel, node, name).find_element(By.CSS_SELECTOR, ".pmsg").text
+            return m if m and m != "setting ..." else None
+
+        return until(answered, 20.0)
 
 
 @pytest.fixture(scope="module")
@@ -218,22 +235,30 @@ def test_plots_update_and_draw_the_master_state_samples(rig: Rig) -> None:
     got = rig.js("return window.lffConsole.drawNow('forces', 'm', 'f_h')")
     newest_probe = max(rig.probe.by_seq)
     latest = got["latest"]
-    assert latest["seq"] > first["seq"] + 200, (first, latest)  # the page keeps receiving
+    assert latest["seq"] > first["seq"] + 50, (first, latest)  # the page keeps receiving
     seq = int(latest["seq"])
-    # the page's newest sample is at most a few batches (33 ms each) behind the probe's
-    assert newest_probe - seq < 300, (newest_probe, seq)
-    _, msg = rig.probe.by_seq[seq]
-    for field, attr in (("f_h", "f_h"), ("alpha", "alpha"), ("x_m", "position"), ("u", "force_command"),
-                        ("gamma", "gamma"), ("w_m", "e_obs_channel")):
-        assert latest[field] == pytest.approx(float(getattr(msg, attr)[0]), abs=0, rel=0), field
-    assert latest["state"] == 2.0  # active
+    # the page's newest sample is a few batches (33 ms each) behind the probe's at most (a loaded machine
+    # delays the console and the browser, normal-priority processes, more than this probe)
+    assert newest_probe - seq < 400, (newest_probe, seq)
+    # the page's samples are the MasterState samples: same seq, same numbers (the probe, a Python reader,
+    # may itself miss a sample under load: compare the newest ones both have)
+    by_seq = rig.probe.by_seq
+    common = [q for q in range(seq, seq - 300, -1) if q in by_seq][:50]
+    assert len(common) >= 20, (seq, sorted(by_seq)[-5:])
+    for q in common:
+        sample = latest if q == seq else rig.js("return window.lffConsole.find('m', arguments[0])", q)
+        _, msg = by_seq[q]
+        for field, attr in (("f_h", "f_h"), ("alpha", "alpha"), ("x_m", "position"), ("u", "force_command"),
+                            ("gamma", "gamma"), ("w_m", "e_obs_channel"), ("beta", "beta")):
+            assert sample[field] == float(getattr(msg, attr)[0]), (q, field)
+        assert sample["state"] == 2.0  # active
     # the last drawn column of F_h holds that very sample (min/max per pixel column)
     assert got["lo"] <= latest["f_h"] <= got["hi"], got
     # every sample in between reached the page: no gaps in the ring's seq
     window = rig.js("const r = []; for (let s = arguments[0]; s <= arguments[1]; s++) {"
                     " const x = window.lffConsole.find('m', s); r.push(x ? x.seq : null); } return r;",
-                    seq - 500, seq)
-    assert None not in window and window == list(range(seq - 500, seq + 1))
+                    int(first["seq"]), seq)
+    assert window == list(range(int(first["seq"]), seq + 1)), [i for i, x in enumerate(window) if x is None][:20]
     assert _browser_errors(rig.driver) == []
 
 

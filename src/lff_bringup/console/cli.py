@@ -30,7 +30,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="require ?token=T in the URL (page and WebSocket); 'auto' makes a random one")
     p.add_argument("--bag", default=None, help="replay this bag (directory or .mcap) instead of the live graph")
     p.add_argument("--batch-hz", type=float, default=30.0, help="batches per second sent to the browser (default 30)")
-    p.add_argument("--queue", type=int, default=8, help="batches queued per browser before the oldest is dropped")
+    p.add_argument("--queue", type=int, default=60,
+                   help="batches queued per browser before the oldest is dropped (default 60: 2 s at 30 Hz)")
     p.add_argument("--timeout", type=float, default=3.0, help="bound of each parameter / service call [s]")
     p.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: the environment's)")
     return p

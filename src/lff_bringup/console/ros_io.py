@@ -152,6 +152,7 @@ class ControlThread:
     """Parameters and services of the lff nodes, from one worker thread that owns a ParamSession."""
 
     DISCOVERY_PERIOD_S = 1.0
+    GONE_ROUNDS = 3
 
     def __init__(self, deliver: Callable[[dict[str, Any]], None], ros_args: Sequence[str] = (), *,
                  domain_id: int | None = None, timeout: float = 3.0) -> None:
@@ -163,6 +164,7 @@ class ControlThread:
         self.descs: dict[str, dict[str, ParamDesc]] = {}   # node -> name -> desc (read by the server thread)
         self.values: dict[str, dict[str, Any]] = {}        # node -> name -> python value
         self._clients: dict[str, Any] = {}
+        self._missing: dict[str, int] = {}
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="lff-console-control", daemon=True)
 
@@ -225,8 +227,15 @@ class ControlThread:
                 present.add(full)
                 if full not in self._clients:
                     self._describe(full)
+        for node in present:
+            self._missing.pop(node, None)
         for gone in [n for n in self._clients if n not in present]:
-            # a node that left the graph: its widgets go (they come back with it)
+            # a node that left the graph (missing from discovery GONE_ROUNDS times in a row, not a transient
+            # miss): its widgets go; they come back with it
+            self._missing[gone] = self._missing.get(gone, 0) + 1
+            if self._missing[gone] < self.GONE_ROUNDS:
+                continue
+            del self._missing[gone]
             self._clients.pop(gone).close()
             self.descs.pop(gone, None)
             self.values.pop(gone, None)

@@ -140,7 +140,7 @@ class ConsoleServer:
     """``ConsoleServer(source, host=..., port=..., token=...)``; :meth:`run` serves until cancelled."""
 
     def __init__(self, source: Any, *, host: str = "127.0.0.1", port: int = 8080, token: str | None = None,
-                 batch_hz: float = 30.0, queue_len: int = 8) -> None:
+                 batch_hz: float = 30.0, queue_len: int = 60) -> None:
         if not (UPLOT_DIR / "uPlot.iife.min.js").is_file():
             raise ConsoleSetupError(f"uPlot is not installed ({UPLOT_DIR} missing): run `make setup` "
                                     f"(it runs `npm ci` in {WEB_DIR})")
