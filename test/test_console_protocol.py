@@ -203,7 +203,11 @@ def _write_bag(path: Path, seconds: float = 30.0) -> dict[str, int]:
     pytest.importorskip("rosbags")
     from lff_bringup.bag.metadata import qos_dict
     from lff_bringup.bag.writer import BagWriter
-    from lff_common.msg_convert import MasterStatePacker, OperatorTargetPacker, SlaveStatePacker
+    from lff_common.msg_convert import (
+        MasterStatePacker,
+        OperatorTargetPacker,
+        SlaveStatePacker,
+    )
 
     n = int(seconds * 1000)
     w = BagWriter(path)

@@ -16,7 +16,7 @@ from collections.abc import Sequence
 
 from .plan import log
 
-__all__ = ["start_console", "stop_console", "CONSOLE_NICE"]
+__all__ = ["CONSOLE_NICE", "start_console", "stop_console"]
 
 CONSOLE_NICE = 5
 

@@ -11,7 +11,7 @@ import signal
 import sys
 from collections.abc import Sequence
 
-__all__ = ["main", "build_parser"]
+__all__ = ["build_parser", "main"]
 
 LOCAL_HOSTS = ("127.0.0.1", "localhost", "::1")
 

@@ -31,16 +31,16 @@ import numpy as np
 
 __all__ = [
     "MAGIC",
-    "OPS",
     "MAX_CLIENT_MESSAGE",
+    "OPS",
     "ClientError",
+    "ClientQueue",
     "ParamDesc",
     "Request",
-    "pack_batch",
-    "unpack_batch",
-    "parse_client_message",
     "check_value",
-    "ClientQueue",
+    "pack_batch",
+    "parse_client_message",
+    "unpack_batch",
 ]
 
 MAGIC = b"LFFB"

@@ -23,7 +23,7 @@ from ..bag.reader import BagReader
 from .protocol import ClientError, Request
 from .streams import MASTER, SLAVE, TARGET, Batcher, StreamDecoder, channel_summary
 
-__all__ = ["ReplayError", "ReplaySource", "TOPICS"]
+__all__ = ["TOPICS", "ReplayError", "ReplaySource"]
 
 TOPICS = {MASTER: "/lff/master/state", SLAVE: "/lff/slave/state", TARGET: "/lff/operator/target"}
 T_CHANNEL = "/lff/channel/stats"

@@ -25,7 +25,7 @@ from ..bringup import graph as G
 from .protocol import ParamDesc
 from .streams import MASTER, SLAVE, TARGET
 
-__all__ = ["DataThread", "ControlThread", "LFF_NODES", "ESTOP_NODES", "param_desc"]
+__all__ = ["ESTOP_NODES", "LFF_NODES", "ControlThread", "DataThread", "param_desc"]
 
 STATE_TOPICS = {MASTER: G.T_MASTER_STATE, SLAVE: G.T_SLAVE_STATE, TARGET: G.T_TARGET}
 T_CHANNEL_STATS = "/lff/channel/stats"
@@ -75,7 +75,12 @@ class DataThread:
         from std_msgs.msg import Bool
 
         from lff_common.qos import LATCHED_QOS, RECORDER_SUB_QOS
-        from lff_interfaces.msg import ChannelStats, MasterState, OperatorTarget, SlaveState
+        from lff_interfaces.msg import (
+            ChannelStats,
+            MasterState,
+            OperatorTarget,
+            SlaveState,
+        )
 
         ctx = Context()
         node = executor = None

@@ -12,9 +12,9 @@ from __future__ import annotations
 
 import asyncio
 import hmac
-import os
 import json
 import math
+import os
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -22,10 +22,16 @@ from typing import Any
 
 from aiohttp import WSMsgType, web
 
-from .protocol import ClientError, ClientQueue, Request, check_value, parse_client_message
+from .protocol import (
+    ClientError,
+    ClientQueue,
+    Request,
+    check_value,
+    parse_client_message,
+)
 from .streams import MASTER, SLAVE, TARGET, Batcher, StreamDecoder, channel_summary
 
-__all__ = ["ConsoleServer", "LiveSource", "WEB_DIR", "UPLOT_DIR", "ConsoleSetupError"]
+__all__ = ["UPLOT_DIR", "WEB_DIR", "ConsoleServer", "ConsoleSetupError", "LiveSource"]
 
 WEB_DIR = Path(__file__).resolve().parent / "web"
 UPLOT_DIR = WEB_DIR / "node_modules" / "uplot" / "dist"
@@ -210,7 +216,7 @@ class ConsoleServer:
         writer = asyncio.ensure_future(self._writer(client))
         try:
             self._send(client, {"type": "hello", "mode": self.source.mode, "batch_hz": 1.0 / self.period,
-                                "queue_len": self.queue_len, **getattr(self.source, "hello", lambda: {})()})
+                                "queue_len": self.queue_len, **getattr(self.source, "hello", dict)()})
             for msg in self.source.params_messages():
                 self._send(client, msg)
             async for msg in ws:

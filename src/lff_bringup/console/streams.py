@@ -29,18 +29,18 @@ from ..bag.reader import decode_columns
 from .protocol import pack_batch
 
 __all__ = [
-    "MASTER",
-    "SLAVE",
-    "TARGET",
-    "MASTER_STATES",
-    "STREAM_TYPES",
     "FIELDS",
+    "MASTER",
+    "MASTER_STATES",
+    "SLAVE",
+    "STREAM_TYPES",
+    "TARGET",
+    "Batcher",
+    "RunningRmse",
     "StreamDecoder",
     "TickStats",
-    "RunningRmse",
-    "Batcher",
-    "lff_typestore",
     "channel_summary",
+    "lff_typestore",
 ]
 
 MASTER, SLAVE, TARGET = "m", "s", "d"
