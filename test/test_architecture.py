@@ -14,7 +14,7 @@ sub-package granularity:
    package (:func:`is_ros`) and only lff modules that are ROS-free themselves, transitively (the parent
    packages a module import runs included).
 5. Nothing that ``lff_bringup.offline`` imports, directly or transitively, is under
-   ``lff_bringup.{bringup, bag, params, net}``.
+   ``lff_bringup.{bringup, bag, params, net, console}``.
 6. ``lff_bringup.bringup`` imports, of ``lff_bringup``, only ``config``, ``offline``, ``bag`` and itself.
 7. Nothing outside ``lff_bringup.net`` imports ``lff_bringup.net``.
 
@@ -58,7 +58,8 @@ ROS_FREE = (
 )
 
 OFFLINE = "lff_bringup.offline"
-OFFLINE_FORBIDDEN = ("lff_bringup.bringup", "lff_bringup.bag", "lff_bringup.params", "lff_bringup.net")
+OFFLINE_FORBIDDEN = ("lff_bringup.bringup", "lff_bringup.bag", "lff_bringup.params", "lff_bringup.net",
+                     "lff_bringup.console")
 BRINGUP = "lff_bringup.bringup"
 BRINGUP_MAY_IMPORT = ("lff_bringup.config", "lff_bringup.offline", "lff_bringup.bag", "lff_bringup.bringup")
 NET = "lff_bringup.net"
