@@ -310,3 +310,50 @@ def test_server_replays_every_sample_answers_bad_messages_and_bounds_a_slow_clie
     assert out["health"]["queued"] and max(out["health"]["queued"]) <= 4
     assert min(out["health"]["dropped"]) > 10
     assert max(out["health"]["bytes"]) < 4 * 2_000_000
+
+
+def test_cli_warns_off_localhost_and_refuses_a_bad_bag(tmp_path: Path, capsys) -> None:
+    from lff_bringup.console.cli import main
+
+    assert main(["--host", "0.0.0.0", "--bag", str(tmp_path / "missing")]) == 2
+    err = capsys.readouterr().err
+    assert "WARNING" in err and "anyone who can reach this address can stop and retune the robot" in err
+    assert "cannot read bag" in err
+    assert main(["--bag", str(tmp_path / "missing")]) == 2
+    assert "WARNING" not in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["--port", "70000"])
+
+
+def test_token_guards_the_page_and_the_websocket(tmp_path: Path) -> None:
+    aiohttp = pytest.importorskip("aiohttp")
+    from lff_bringup.console.replay import ReplaySource
+    from lff_bringup.console.server import UPLOT_DIR, ConsoleServer
+
+    if not (UPLOT_DIR / "uPlot.iife.min.js").is_file():
+        pytest.skip("uPlot not installed (make setup runs npm ci)")
+    _write_bag(tmp_path / "bag", seconds=1.0)
+    server = ConsoleServer(ReplaySource(tmp_path / "bag"), port=0, token="s3cret")
+
+    async def scenario() -> list:
+        stop = asyncio.Event()
+        urls: list[str] = []
+        task = asyncio.ensure_future(server.run(urls.append, stop))
+        while not urls:
+            await asyncio.sleep(0.01)
+        base = f"http://127.0.0.1:{server.port}"
+        out = []
+        async with aiohttp.ClientSession() as s:
+            for path in ("/", "/ws", "/health", "/?token=wrong", "/?token=s3cret", "/static/console.js",
+                         "/vendor/uPlot.iife.min.js", "/static/../server.py"):
+                async with s.get(base + path) as r:
+                    out.append(r.status)
+            async with s.ws_connect(base + "/ws?token=s3cret") as ws:
+                hello = json.loads((await ws.receive(timeout=5.0)).data)
+                out.append(hello["type"])
+        stop.set()
+        await task
+        return out
+
+    assert asyncio.run(scenario()) == [403, 403, 403, 403, 200, 200, 200, 404, "hello"]
+    assert server.url.endswith("?token=s3cret")

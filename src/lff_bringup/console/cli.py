@@ -97,6 +97,9 @@ def main(args: Sequence[str] | None = None) -> int:
     except OSError as exc:
         print(f"lff-console: cannot listen on {a.host}:{a.port}: {exc}", file=sys.stderr)
         return 2
+    except RuntimeError as exc:  # the ROS side could not start (no rclpy, no lff_interfaces, bad --ros-args)
+        print(f"lff-console: {exc}", file=sys.stderr)
+        return 1
     return 0
 
 

@@ -285,7 +285,9 @@ class ControlThread:
         if op == "set_param":
             self._set(args["node"], args["name"], args["value"], rid)
         elif op == "refresh_params":
-            self._clients.pop(args["node"], None)
+            old = self._clients.pop(args["node"], None)
+            if old is not None:
+                old.close()
             self._describe(args["node"])
             self.deliver({"type": "result", "id": rid, "op": op, "ok": True, "message": "refreshed"})
         elif op in ("estop", "reset"):
