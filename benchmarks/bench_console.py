@@ -8,7 +8,7 @@ benchmarks/bench_console.py [--duration 20] [--pairs 2]``. Results also go to re
 How each number is measured:
 - worst-node late fraction: the nodes' own tick statistics (a period over 1.5 ms) from bringup's
   summary.json, the worst of the four nodes; A = ``lff-bringup --compose`` alone, B = the same with
-  ``--console PORT`` (the console as its own process, nice +5) and a headless Chromium showing the page for
+  ``--console PORT`` (the console as its own process, nice +10) and a headless Chromium showing the page for
   the whole run; target: B - A <= 0.5 percentage points (mean over the pairs);
 - console CPU: user + system time of the console process (its pid from ``/health``) over the run phase /
   wall time, % of one core; target < 15 %;
@@ -56,16 +56,39 @@ def _cpu_s(pid: int) -> float:
 
 
 def _tree(pid: int) -> list[int]:
+    """``pid`` and all its descendants (from every process's parent in /proc)."""
+    parent: dict[int, int] = {}
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                parent[int(d.name)] = int((d / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            except (OSError, IndexError, ValueError):
+                pass
     out, todo = [], [pid]
     while todo:
         p = todo.pop()
         out.append(p)
-        try:
-            for child in Path(f"/proc/{p}/task/{p}/children").read_text().split():
-                todo.append(int(child))
-        except OSError:
-            pass
+        todo.extend(c for c, pp in parent.items() if pp == p)
     return out
+
+
+class CpuMeter:
+    """CPU seconds of a set of processes, summed over every process seen (a process that exits keeps what
+    it had used when last read)."""
+
+    def __init__(self) -> None:
+        self.first: dict[int, float] = {}
+        self.last: dict[int, float] = {}
+
+    def read(self, pids: list[int]) -> None:
+        for p in pids:
+            c = _cpu_s(p)
+            if c == c:  # not NaN: the process is still there
+                self.first.setdefault(p, c)
+                self.last[p] = c
+
+    def seconds(self) -> float:
+        return sum(self.last[p] - self.first[p] for p in self.last)
 
 
 def _health(port: int) -> dict[str, Any] | None:
@@ -90,8 +113,12 @@ def _browser(url: str) -> Any:
     return driver
 
 
-def run_one(with_console: bool, duration: float, domain: int, tmp: Path, k: int) -> dict[str, Any]:
-    name = f"{'console' if with_console else 'alone'}-{k}"
+VARIANTS = {"alone": (False, False), "console": (True, False), "console+browser": (True, True)}
+
+
+def run_one(variant: str, duration: float, domain: int, tmp: Path, k: int) -> dict[str, Any]:
+    with_console, with_browser = VARIANTS[variant]
+    name = f"{variant}-{k}"
     summary = tmp / f"{name}.summary.json"
     port = _free_port()
     cmd = [sys.executable, "-m", "lff_bringup.bringup", "--compose", "--duration", str(duration), "--no-metrics",
@@ -100,7 +127,7 @@ def run_one(with_console: bool, duration: float, domain: int, tmp: Path, k: int)
         cmd += ["--console", str(port)]
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), PYTHONUNBUFFERED="1")
     log = tmp / f"{name}.log"
-    row: dict[str, Any] = {"run": name, "console": with_console}
+    row: dict[str, Any] = {"run": name, "variant": variant, "console": with_console, "browser": with_browser}
     driver = None
     with open(log, "w") as lf:
         proc = subprocess.Popen(cmd, env=env, stdout=lf, stderr=subprocess.STDOUT, start_new_session=True)
@@ -112,27 +139,30 @@ def run_one(with_console: bool, duration: float, domain: int, tmp: Path, k: int)
                     time.sleep(0.2)
                 if h is None:
                     raise RuntimeError("console did not come up: " + log.read_text()[-2000:])
-                driver = _browser(f"http://127.0.0.1:{port}/")
-                # the run phase: from the first sample the page shows
-                deadline = time.monotonic() + 60
-                while time.monotonic() < deadline and not driver.execute_script(
-                        "return window.lffConsole && window.lffConsole.latest('m') !== null"):
-                    time.sleep(0.1)
+                if with_browser:
+                    driver = _browser(f"http://127.0.0.1:{port}/")
+                    # the run phase: from the first sample the page shows
+                    deadline = time.monotonic() + 60
+                    while time.monotonic() < deadline and not driver.execute_script(
+                            "return window.lffConsole && window.lffConsole.latest('m') !== null"):
+                        time.sleep(0.1)
                 cpid = int(_health(port)["pid"])
-                browser_pids = _tree(driver.service.process.pid)
-                c0, b0, t0 = _cpu_s(cpid), sum(_cpu_s(p) for p in browser_pids), time.monotonic()
-                samples0 = driver.execute_script("return window.lffConsole.perf().samples")
+                console_cpu, browser_cpu = CpuMeter(), CpuMeter()
+                console_cpu.read([cpid])
+                if driver is not None:
+                    browser_cpu.read(_tree(driver.service.process.pid))
+                    samples0 = driver.execute_script("return window.lffConsole.perf().samples")
+                t0 = t1 = time.monotonic()
             deadline = time.monotonic() + duration + 120
             last_perf = None
             while proc.poll() is None and time.monotonic() < deadline:
                 time.sleep(0.5)
-                if driver is not None:
-                    try:
+                if with_console and _health(port) is not None:  # the run phase (the console stops with the graph)
+                    console_cpu.read([cpid])
+                    t1 = time.monotonic()
+                    if driver is not None:
+                        browser_cpu.read(_tree(driver.service.process.pid))
                         last_perf = driver.execute_script("return window.lffConsole.perf()")
-                        browser_pids = sorted(set(browser_pids) | set(_tree(driver.service.process.pid)))
-                        c1, b1, t1 = _cpu_s(cpid), sum(_cpu_s(p) for p in browser_pids), time.monotonic()
-                    except Exception:  # noqa: BLE001 - the console went down with the graph
-                        pass
             if proc.poll() is None:
                 os.killpg(proc.pid, signal.SIGINT)
                 proc.wait(timeout=30)
@@ -151,10 +181,11 @@ def run_one(with_console: bool, duration: float, domain: int, tmp: Path, k: int)
     row["worst_late"] = max(vals) if vals else None
     row["graph_cpu_cores"] = s.get("cpu_cores")
     row["loadavg_1min_after"] = os.getloadavg()[0]
-    if with_console and last_perf is not None:
+    if with_console:
         wall = t1 - t0
-        row["console_cpu_percent"] = 100.0 * (c1 - c0) / wall
-        row["browser_cpu_percent"] = 100.0 * (b1 - b0) / wall
+        row["console_cpu_percent"] = 100.0 * console_cpu.seconds() / wall if wall > 0 else None
+    if with_console and last_perf is not None:
+        row["browser_cpu_percent"] = 100.0 * browser_cpu.seconds() / wall if wall > 0 else None
         row["frame_ms"] = {k: last_perf[k] for k in ("p50", "p99", "max")}
         row["draw_ms_mean"] = last_perf["draw_mean"]
         row["page_samples"] = last_perf["samples"] - samples0
@@ -167,7 +198,9 @@ def run_one(with_console: bool, duration: float, domain: int, tmp: Path, k: int)
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--duration", type=float, default=20.0, help="run time of each run [s]")
-    ap.add_argument("--pairs", type=int, default=2, help="pairs of runs (alone, with console), alternating")
+    ap.add_argument("--pairs", type=int, default=2, help="rounds of runs (one of each variant per round)")
+    ap.add_argument("--variants", default="alone,console+browser",
+                    help=f"comma separated, of {', '.join(VARIANTS)} (console: without a browser)")
     ap.add_argument("--out", type=Path, default=REPO / "results" / "bench" / "bench_console.json")
     a = ap.parse_args()
     if not shutil.which("chromium") or not shutil.which("chromedriver"):
@@ -177,31 +210,35 @@ def main() -> int:
     rows = []
     with tempfile.TemporaryDirectory(prefix="lff-bench-console-") as d:
         for k in range(a.pairs):
-            for with_console in (False, True):
-                row = run_one(with_console, a.duration, domain, Path(d), k)
+            for variant in a.variants.split(","):
+                row = run_one(variant, a.duration, domain, Path(d), k)
                 rows.append(row)
                 print(json.dumps(row), flush=True)
     ok_rows = [r for r in rows if r.get("worst_late") is not None]
-    alone = [r["worst_late"] for r in ok_rows if not r["console"]]
-    withc = [r["worst_late"] for r in ok_rows if r["console"]]
+    alone = [r["worst_late"] for r in ok_rows if r["variant"] == "alone"]
+    withc = [r["worst_late"] for r in ok_rows if r["variant"] == "console+browser"]
+    console_only = [r["worst_late"] for r in ok_rows if r["variant"] == "console"]
     mean = lambda xs: sum(xs) / len(xs) if xs else float("nan")  # noqa: E731
     delta_pp = 100.0 * (mean(withc) - mean(alone))
     cpu = [r["console_cpu_percent"] for r in ok_rows if "console_cpu_percent" in r]
     p99 = [r["frame_ms"]["p99"] for r in ok_rows if "frame_ms" in r]
     print()
-    print(f"{'run':12s} {'worst late %':>12s} {'console CPU %':>14s} {'browser CPU %':>14s} {'frame p50/p99/max ms':>22s} {'draw ms':>8s} {'load':>5s}")
+    print(f"{'run':18s} {'worst late %':>12s} {'console CPU %':>14s} {'browser CPU %':>14s} {'frame p50/p99/max ms':>22s} {'draw ms':>8s} {'load':>5s}")
     for r in ok_rows:
         fr = r.get("frame_ms")
         frs = "%.2f/%.2f/%.1f" % (fr["p50"], fr["p99"], fr["max"]) if fr else "-"
-        print(f"{r['run']:12s} {100 * r['worst_late']:12.2f} {r.get('console_cpu_percent', float('nan')):14.1f} "
-              f"{r.get('browser_cpu_percent', float('nan')):14.1f} {frs:>22s} "
+        print(f"{r['run']:18s} {100 * r['worst_late']:12.2f} {r.get('console_cpu_percent') or float('nan'):14.1f} "
+              f"{r.get('browser_cpu_percent') or float('nan'):14.1f} {frs:>22s} "
               f"{r.get('draw_ms_mean') or float('nan'):8.1f} {r['loadavg_1min_after']:5.1f}")
     verdict = {
         "late_delta_pp": delta_pp, "late_delta_ok": delta_pp <= TARGET_PP,
         "console_cpu_percent_max": max(cpu) if cpu else None, "console_cpu_ok": bool(cpu) and max(cpu) < TARGET_CPU,
         "frame_ms_p99_max": max(p99) if p99 else None, "frame_ok": bool(p99) and max(p99) < TARGET_FRAME_MS,
     }
-    print(f"\nworst-node late fraction: alone {100 * mean(alone):.2f} %, with console {100 * mean(withc):.2f} %: "
+    if console_only:
+        print(f"\nconsole without a browser: worst-node late {100 * mean(console_only):.2f} % "
+              f"({100.0 * (mean(console_only) - mean(alone)):+.2f} pp against alone)")
+    print(f"\nworst-node late fraction: alone {100 * mean(alone):.2f} %, with console and browser {100 * mean(withc):.2f} %: "
           f"{delta_pp:+.2f} pp (target <= +{TARGET_PP} pp: {'met' if verdict['late_delta_ok'] else 'NOT met'})")
     if cpu:
         print(f"console process CPU: {', '.join(f'{c:.1f}' for c in cpu)} % of a core (target < {TARGET_CPU} %: "

@@ -286,6 +286,8 @@ def test_server_replays_every_sample_answers_bad_messages_and_bounds_a_slow_clie
                     got[k] += n
                     if n:  # times in order, within the bag
                         assert np.all(np.diff(cols[k]["t"]) > 0)
+                if "status" not in header:  # the status rides on every third batch
+                    continue
                 last_pos = header["status"]["replay"]["position"]
                 if not header["status"]["replay"]["playing"] and last_pos >= source.duration:
                     break

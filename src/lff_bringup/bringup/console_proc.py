@@ -3,7 +3,7 @@ the control loop's GIL), started before the nodes and stopped after them.
 
 The console is started as ``python -m lff_bringup.console`` (bringup does not import it: docs/architecture.md,
 rule 6) in its own process group, with the normal scheduling policy even under ``--rt-priority`` (an observer
-must not compete with the loop at real-time priority) and a nice value of +5.
+must not compete with the loop at real-time priority) and a nice value of +10.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from .plan import log
 
 __all__ = ["CONSOLE_NICE", "start_console", "stop_console"]
 
-CONSOLE_NICE = 5
+CONSOLE_NICE = 10
 
 
 def _demote() -> None:  # runs in the child before exec

@@ -63,12 +63,12 @@ class ReplaySource:
             raise ReplayError(f"{self.bag}: no {TOPICS[MASTER]} messages (topics: {', '.join(sorted(reader.topics))})")
         try:
             decoder = StreamDecoder(reader.typestore())
-            self.data: dict[str, tuple[np.ndarray, dict[str, np.ndarray], dict[str, list[str]]]] = {}
+            self.data: dict[str, tuple[np.ndarray, dict[str, np.ndarray], dict[str, np.ndarray]]] = {}
             for stream, topic in present.items():
                 t, fields, text = decoder.from_columns(stream, reader.arrays(topic))
                 order = np.argsort(t, kind="stable")
                 self.data[stream] = (t[order], {k: v[order] for k, v in fields.items()},
-                                     {k: [v[i] for i in order.tolist()] for k, v in text.items()})
+                                     {k: v[order] for k, v in text.items()})
             self.channel: list[tuple[float, dict[str, Any]]] = []
             if T_CHANNEL in reader.topics:
                 for m in reader.messages(T_CHANNEL):

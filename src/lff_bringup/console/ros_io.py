@@ -1,14 +1,14 @@
-"""The console's two ROS threads, each with its own rclpy Context (the console is a process of its own;
-nothing here runs in the control process).
+"""The console's ROS side, in its own rclpy Contexts (the console is a process of its own; nothing here runs
+in the control process).
 
-- :class:`DataThread`: raw (serialized) subscriptions of the per-tick state topics, their bytes queued
-  for the server's batcher (no deserialisation in the callback); ``/lff/channel/stats`` raw too; the
-  latched ``/lff/estop``. An ``EventsExecutor`` spins them.
-- :class:`ControlThread`: a :class:`~lff_bringup.params.client.ParamSession` that discovers the lff nodes,
-  describes their parameters, follows ``/parameter_events``, sets values (already checked by the server
-  against the descriptors) and calls the ``~/estop``, ``~/reset`` and ``~/start`` Trigger services. The
-  server hands it jobs through a queue; answers and events come back through ``deliver(message)``, a
-  callable the server makes thread-safe.
+- :class:`StateReader`: subscriptions of the per-tick state topics (raw), ``/lff/channel/stats`` and the
+  latched ``/lff/estop``, *polled* by the server about 30 times a second (no executor, no Python callback
+  per message).
+- :class:`ControlThread`: a :class:`~lff_bringup.params.client.ParamSession` in a worker thread that
+  discovers the lff nodes, describes their parameters, follows ``/parameter_events``, sets values (already
+  checked by the server against the descriptors) and calls the ``~/estop``, ``~/reset`` and ``~/start``
+  Trigger services. The server hands it jobs through a queue; answers and events come back through
+  ``deliver(message)``, a callable the server makes thread-safe.
 """
 
 from __future__ import annotations
@@ -17,7 +17,6 @@ import os
 import queue
 import threading
 import time
-from collections import deque
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -25,7 +24,7 @@ from ..bringup import graph as G
 from .protocol import ParamDesc
 from .streams import MASTER, SLAVE, TARGET
 
-__all__ = ["ESTOP_NODES", "LFF_NODES", "ControlThread", "DataThread", "param_desc"]
+__all__ = ["ESTOP_NODES", "LFF_NODES", "ControlThread", "StateReader", "param_desc"]
 
 STATE_TOPICS = {MASTER: G.T_MASTER_STATE, SLAVE: G.T_SLAVE_STATE, TARGET: G.T_TARGET}
 T_CHANNEL_STATS = "/lff/channel/stats"
@@ -44,46 +43,35 @@ def _ros_argv(prog: str, ros_args: Sequence[str]) -> list[str]:
     return args
 
 
-class DataThread:
-    """Subscriptions of the state topics in their own Context; ``queues[stream]`` hold raw CDR bytes."""
+class StateReader:
+    """The state topics' subscriptions in their own Context, *polled*: no executor and no Python callback
+    per message. Each :meth:`drain` takes every sample waiting in the subscription's history (KEEP_LAST
+    1000, RELIABLE: a second of samples) as serialized bytes, in one loop of C calls; the server drains
+    about 30 times a second. A sample can only be lost when a drain comes more than ~1 s late; the batcher
+    counts such losses from the gaps in ``seq``. (An EventsExecutor with a callback per message cost this
+    process three times the CPU at 3 x 1 kHz.)"""
 
     def __init__(self, ros_args: Sequence[str] = (), *, domain_id: int | None = None) -> None:
-        self.queues: dict[str, deque[bytes]] = {k: deque() for k in STATE_TOPICS}
-        self.channel: deque[bytes] = deque(maxlen=16)
         self.estop_topic: bool | None = None
         self.estop_stamp = 0.0
         self._ros_args = list(ros_args)
         self._domain_id = domain_id
-        self._stop = threading.Event()
-        self._ready = threading.Event()
-        self._error: BaseException | None = None
-        self._thread = threading.Thread(target=self._run, name="lff-console-data", daemon=True)
+        self._subs: dict[str, Any] = {}
+        self._lock = threading.Lock()
+        self.ctx: Any = None
+        self.node: Any = None
 
     def start(self, timeout: float = 10.0) -> None:
-        self._thread.start()
-        if not self._ready.wait(timeout):
-            raise RuntimeError("console data thread did not start")
-        if self._error is not None:
-            raise RuntimeError(f"console data thread failed: {self._error}") from self._error
-
-    def _run(self) -> None:
         import rclpy
         from rclpy.context import Context
-        from rclpy.experimental import EventsExecutor
         from rclpy.node import Node
         from rclpy.signals import SignalHandlerOptions
         from std_msgs.msg import Bool
 
         from lff_common.qos import LATCHED_QOS, RECORDER_SUB_QOS
-        from lff_interfaces.msg import (
-            ChannelStats,
-            MasterState,
-            OperatorTarget,
-            SlaveState,
-        )
+        from lff_interfaces.msg import ChannelStats, MasterState, OperatorTarget, SlaveState
 
         ctx = Context()
-        node = executor = None
         try:
             kwargs: dict[str, Any] = {}
             if self._domain_id is not None:
@@ -93,42 +81,51 @@ class DataThread:
             node = Node(f"lff_console_{os.getpid()}", context=ctx, start_parameter_services=False,
                         enable_rosout=False)
             classes = {MASTER: MasterState, SLAVE: SlaveState, TARGET: OperatorTarget}
+            noop = lambda _msg: None  # noqa: E731 - never called: nothing spins this node
             for stream, topic in STATE_TOPICS.items():
-                # raw: one bytes object per message, decoded batch-wise in the server (deque.append is atomic)
-                q = self.queues[stream]
-                node.create_subscription(classes[stream], topic, lambda data, q=q: q.append(data), RECORDER_SUB_QOS,
-                                         raw=True)
-            node.create_subscription(ChannelStats, T_CHANNEL_STATS, lambda data: self.channel.append(data), 10, raw=True)
-            node.create_subscription(Bool, T_ESTOP, self._on_estop, LATCHED_QOS)
-            self.node = node
-            executor = EventsExecutor(context=ctx)
-            executor.add_node(node)
-        except BaseException as exc:  # noqa: BLE001 - reported by start()
-            self._error = exc
-            self._ready.set()
+                self._subs[stream] = node.create_subscription(classes[stream], topic, noop, RECORDER_SUB_QOS, raw=True)
+            self._subs["channel"] = node.create_subscription(ChannelStats, T_CHANNEL_STATS, noop, 10, raw=True)
+            self._subs["estop"] = node.create_subscription(Bool, T_ESTOP, noop, LATCHED_QOS)
+        except Exception as exc:
             ctx.try_shutdown()
-            return
-        self._ready.set()
-        try:
-            while not self._stop.is_set() and ctx.ok():
-                executor.spin_once(timeout_sec=0.1)
-        finally:
-            executor.shutdown()
-            node.destroy_node()
-            ctx.try_shutdown()
+            raise RuntimeError(f"console data reader failed: {exc}") from exc
+        self.ctx, self.node = ctx, node
 
-    def _on_estop(self, msg: Any) -> None:
-        self.estop_topic = bool(msg.data)
-        self.estop_stamp = time.time()
+    def _take(self, key: str, limit: int = 100_000) -> list[Any]:
+        sub = self._subs[key]
+        out: list[Any] = []
+        with self._lock, sub.handle:
+            take = sub.handle.take_message
+            cls, raw = sub.msg_type, sub.raw
+            while len(out) < limit:
+                got = take(cls, raw)
+                if got is None:
+                    break
+                out.append(got[0])
+        return out
 
     def drain(self, stream: str) -> list[bytes]:
-        q = self.queues[stream]
-        n = len(q)
-        return [q.popleft() for _ in range(n)]
+        """Every serialized sample of ``stream`` received since the last drain, oldest first."""
+        return self._take(stream)
+
+    def channel_stats(self) -> bytes | None:
+        got = self._take("channel")
+        return got[-1] if got else None
+
+    def poll_estop(self) -> bool | None:
+        for msg in self._take("estop"):
+            self.estop_topic = bool(msg.data)
+            self.estop_stamp = time.time()
+        return self.estop_topic
 
     def stop(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=5.0)
+        with self._lock:
+            if self.node is not None:
+                self.node.destroy_node()
+                self.node = None
+            if self.ctx is not None:
+                self.ctx.try_shutdown()
+                self.ctx = None
 
 
 # ------------------------------------------------------------------------------------------- control

@@ -50,10 +50,10 @@ class LiveSource:
     mode = "live"
 
     def __init__(self, ros_args: list[str], *, domain_id: int | None = None, timeout: float = 3.0) -> None:
-        from .ros_io import ControlThread, DataThread
+        from .ros_io import ControlThread, StateReader
 
         self.decoder = StreamDecoder()
-        self.data = DataThread(ros_args, domain_id=domain_id)
+        self.data = StateReader(ros_args, domain_id=domain_id)
         self._deliver: Callable[[dict[str, Any]], None] = lambda m: None
         self.control = ControlThread(lambda m: self._deliver(m), ros_args, domain_id=domain_id, timeout=timeout)
         self.channel: dict[str, Any] = {}
@@ -80,9 +80,9 @@ class LiveSource:
             if msgs:
                 t, fields, text = self.decoder.decode(stream, msgs)
                 batcher.add(stream, t, fields, text)
-        if self.data.channel:
-            raw = self.data.channel[-1]
-            self.data.channel.clear()
+        self.data.poll_estop()
+        raw = self.data.channel_stats()
+        if raw is not None:
             try:
                 self.channel = channel_summary(self.decoder.channel_stats(raw))
                 self.channel_t = time.monotonic()
@@ -287,7 +287,8 @@ class ConsoleServer:
                 next_t = time.monotonic()
             c0 = time.thread_time()
             self.source.collect(self.batcher)
-            frame = self.batcher.frame(self.source.status())
+            with_status = self.batcher.seq % self.batcher.STATUS_EVERY == 0 or self.batcher.reset_pending
+            frame = self.batcher.frame(self.source.status() if with_status else None)
             self.tick_cpu_s += time.thread_time() - c0
             self.frames += 1
             self.frame_bytes += len(frame)

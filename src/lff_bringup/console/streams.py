@@ -19,6 +19,7 @@ shows force/linear x).
 from __future__ import annotations
 
 import math
+import struct
 import time
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -95,11 +96,24 @@ def _first_axis(col: np.ndarray, n: int) -> np.ndarray:
     return np.array([float(r[0]) if len(r) else math.nan for r in col], dtype=np.float64)
 
 
-def _strings(col: np.ndarray) -> list[str]:
-    out = []
-    for v in col.tolist():
-        out.append(v.decode("utf-8", "replace") if isinstance(v, bytes) else str(v))
-    return out
+def _strings(col: np.ndarray) -> np.ndarray:
+    """A string column (bytes or str, any dtype) as a ``U`` array, each distinct value decoded once."""
+    col = np.asarray(col)
+    if col.size == 0:
+        return np.zeros(0, dtype="U1")
+    if col.dtype.kind == "U":
+        return col
+    uniq, inv = np.unique(col.astype("S") if col.dtype == object and all(isinstance(v, bytes) for v in col) else col,
+                          return_inverse=True)
+    dec = np.array([u.decode("utf-8", "replace") if isinstance(u, bytes) else str(u) for u in uniq.tolist()])
+    return dec[inv.reshape(-1)]
+
+
+def _codes(names: np.ndarray, table: Sequence[str]) -> np.ndarray:
+    """Index of each name in ``table`` (-1 when absent), as float64."""
+    uniq, inv = np.unique(names, return_inverse=True)
+    codes = np.array([table.index(u) if u in table else -1 for u in uniq.tolist()], dtype=np.float64)
+    return codes[inv.reshape(-1)] if codes.size else np.zeros(0)
 
 
 class StreamDecoder:
@@ -107,22 +121,23 @@ class StreamDecoder:
 
     def __init__(self, typestore: Any | None = None) -> None:
         self.store = typestore if typestore is not None else lff_typestore()
+        self._layouts: dict[tuple[str, int], tuple[dict[str, tuple[str, int, int]], list[tuple[int, int]]]] = {}
+        self._seq_cache: dict[str, frozenset[str]] = {}
 
-    def from_columns(self, stream: str, cols: Mapping[str, np.ndarray]) -> tuple[np.ndarray, dict[str, np.ndarray], dict[str, list[str]]]:
+    def from_columns(self, stream: str, cols: Mapping[str, np.ndarray]) -> tuple[np.ndarray, dict[str, np.ndarray], dict[str, np.ndarray]]:
         """The same from bag-reader columns (``--bag``)."""
         n = int(np.asarray(cols["header.stamp.sec"]).size)
         t = np.asarray(cols["header.stamp.sec"], dtype=np.float64) + np.asarray(cols["header.stamp.nanosec"], dtype=np.float64) * 1e-9
         fields: dict[str, np.ndarray] = {}
-        text: dict[str, list[str]] = {}
+        text: dict[str, np.ndarray] = {}
         for out, src in FIELDS[stream].items():
             col = cols[src]
             if stream == MASTER and out == "state":
-                names = _strings(np.asarray(col))
+                names = _strings(col)
                 text["state"] = names
-                fields[out] = np.array([MASTER_STATES.index(s) if s in MASTER_STATES else -1 for s in names], np.float64)
+                fields[out] = _codes(names, MASTER_STATES)
             elif stream == TARGET and out == "phase":
-                names = _strings(np.asarray(col))
-                fields[out] = np.array([1.0 if s == "contact" else 0.0 for s in names])
+                fields[out] = (_strings(col) == "contact").astype(np.float64)
             else:
                 fields[out] = _first_axis(np.asarray(col), n)
         if stream == MASTER:
@@ -131,8 +146,90 @@ class StreamDecoder:
             text["passivity_method"] = _strings(np.asarray(cols["passivity_method"]))
         return t, fields, text
 
-    def decode(self, stream: str, messages: list[bytes]) -> tuple[np.ndarray, dict[str, np.ndarray], dict[str, list[str]]]:
-        return self.from_columns(stream, decode_columns(messages, STREAM_TYPES[stream], self.store))
+    def decode(self, stream: str, messages: list[bytes]) -> tuple[np.ndarray, dict[str, np.ndarray], dict[str, np.ndarray]]:
+        cols = self._same_layout(stream, messages)
+        if cols is None:
+            cols = decode_columns(messages, STREAM_TYPES[stream], self.store)
+        return self.from_columns(stream, cols)
+
+    # -- fast path: a batch whose messages all have one layout (the usual case: same n_dof, same strings'
+    # lengths) is decoded with one 2-D view; the layout is found by walking the first message once and
+    # checked on every message (each string length and sequence count at its offset must be the same) --
+    def _walk(self, typename: str, data: bytes, p: int, prefix: str, leaves: dict[str, tuple[str, int, int]],
+              prefixes: list[tuple[int, int]]) -> int:
+        from ..bag.reader import _NP_TYPES
+
+        for fname, desc in self.store.fielddefs[typename][1]:
+            name = prefix + fname
+            kind = int(desc[0])
+            if kind == 2:
+                p = self._walk(desc[1], data, p, name + ".", leaves, prefixes)
+            elif kind == 1 and desc[1][0] == "string":
+                p = (p + 3) & -4
+                (n,) = struct.unpack_from("<I", data, p)
+                prefixes.append((p, n))
+                leaves[name] = ("str", p + 4, n)
+                p += 4 + n
+            elif kind == 1 and desc[1][0] in _NP_TYPES:
+                dt, size = _NP_TYPES[desc[1][0]]
+                p = (p + size - 1) & -size
+                leaves[name] = (dt, p, 1)
+                p += size
+            elif kind == 4 and int(desc[1][0][0]) == 1 and desc[1][0][1][0] in _NP_TYPES:
+                dt, size = _NP_TYPES[desc[1][0][1][0]]
+                p = (p + 3) & -4
+                (n,) = struct.unpack_from("<I", data, p)
+                prefixes.append((p, n))
+                p += 4
+                if n:
+                    p = (p + size - 1) & -size
+                leaves[name] = (dt, p, n)
+                p += size * n
+            else:
+                raise ValueError(f"{typename}.{fname}: no fixed layout")
+        return p
+
+    def _same_layout(self, stream: str, messages: list[bytes]) -> dict[str, np.ndarray] | None:
+        if not messages:
+            return None
+        size = len(messages[0])
+        if size < 4 or messages[0][:2] != b"\x00\x01" or any(len(m) != size for m in messages):
+            return None
+        layout = self._layouts.get((stream, size))
+        try:
+            if layout is None:
+                leaves: dict[str, tuple[str, int, int]] = {}
+                prefixes: list[tuple[int, int]] = []
+                body = memoryview(messages[0])[4:]
+                if self._walk(STREAM_TYPES[stream], body.tobytes(), 0, "", leaves, prefixes) > len(body):
+                    return None
+                layout = (leaves, prefixes)
+                self._layouts[(stream, size)] = layout
+        except (ValueError, struct.error):
+            return None
+        leaves, prefixes = layout
+        m = np.frombuffer(b"".join(messages), dtype=np.uint8).reshape(len(messages), size)[:, 4:]
+        for off, n in prefixes:
+            if np.any(np.ascontiguousarray(m[:, off:off + 4]).view("<u4")[:, 0] != n):
+                self._layouts.pop((stream, size), None)  # another layout of the same size: the general path
+                return None
+        out: dict[str, np.ndarray] = {}
+        for name, (dt, off, n) in leaves.items():
+            if dt == "str":
+                raw = np.ascontiguousarray(m[:, off:off + max(n - 1, 0)])
+                out[name] = raw.view(f"S{max(n - 1, 1)}")[:, 0] if n > 1 else np.full(len(messages), b"", dtype="S1")
+            else:
+                width = np.dtype(dt).itemsize
+                vals = np.ascontiguousarray(m[:, off:off + width * n]).view(dt)
+                out[name] = vals if n != 1 or name in self._seq_fields(stream) else vals[:, 0]
+        return out
+
+    def _seq_fields(self, stream: str) -> frozenset[str]:
+        got = self._seq_cache.get(stream)
+        if got is None:
+            got = frozenset(f for f, d in self.store.fielddefs[STREAM_TYPES[stream]][1] if int(d[0]) == 4)
+            self._seq_cache[stream] = got
+        return got
 
     def channel_stats(self, data: bytes) -> Any:
         return self.store.deserialize_cdr(data, CHANNEL_STATS_TYPE)
@@ -333,7 +430,7 @@ class Batcher:
         if period_s > 0 and math.isfinite(period_s):
             self.stats[stream].period = period_s
 
-    def add(self, stream: str, t: np.ndarray, fields: dict[str, np.ndarray], text: Mapping[str, Sequence[str]] | None = None) -> None:
+    def add(self, stream: str, t: np.ndarray, fields: dict[str, np.ndarray], text: Mapping[str, Any] | None = None) -> None:
         if t.size == 0:
             return
         order = np.argsort(t, kind="stable")
@@ -348,8 +445,8 @@ class Batcher:
             self.rmse.add(master=(t, fields["f_h"]))
             if text:
                 for key, vals in text.items():
-                    if vals:
-                        self.master_text[key] = vals[-1]
+                    if len(vals):
+                        self.master_text[key] = str(vals[-1])
         elif stream == SLAVE:
             self.rmse.add(slave=(t, fields["f_e"]))
         elif stream == TARGET:
@@ -358,8 +455,10 @@ class Batcher:
     def pending_samples(self) -> int:
         return sum(p[0].size for parts in self._pending.values() for p in parts)
 
-    def frame(self, status: Mapping[str, Any]) -> bytes:
-        """Every pending sample (times relative to ``t0``) and the status, as one batch frame."""
+    STATUS_EVERY = 3  # the status (tables, e-stop state) rides on every third batch: ~10 Hz
+
+    def frame(self, status: Mapping[str, Any] | None) -> bytes:
+        """Every pending sample (times relative to ``t0``) and, when given, the status, as one batch frame."""
         columns: list[tuple[str, str, np.ndarray]] = []
         counts = {}
         for stream, names in FIELDS.items():
@@ -380,13 +479,14 @@ class Batcher:
             "t0": self.t0,
             "reset": self.reset_pending,
             "counts": counts,
-            "status": _jsonable({
+        }
+        if status is not None:
+            header["status"] = _jsonable({
                 **status,
                 "master": self.master_text,
                 "streams": {k: s.summary() for k, s in self.stats.items()},
                 "rmse": self.rmse.summary(),
-            }),
-        }
+            })
         self.reset_pending = False
         return pack_batch(header, columns)
 

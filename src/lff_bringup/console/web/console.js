@@ -177,8 +177,7 @@
       st.dirty = true;
     }
     st.t0 = header.t0;
-    st.status = header.status;
-    st.statusDirty = true;
+    if (header.status) { st.status = header.status; st.statusDirty = true; }
     st.frames++;
     st.lastBatchSeq = header.seq;
     const ms = performance.now() - c0;
@@ -455,8 +454,10 @@
     ws.onclose = () => { st.connected = false; st.ws = null; setTimeout(connect, 1000); };
   }
 
-  function loop() {
-    if (st.dirty) { st.dirty = false; draw(); }
+  const DRAW_MS = 66;   // redraw at most ~15 times a second (the data still arrives every batch)
+  let lastDraw = 0;
+  function loop(now) {
+    if (st.dirty && now - lastDraw >= DRAW_MS) { st.dirty = false; lastDraw = now; draw(); }
     requestAnimationFrame(loop);
   }
 
