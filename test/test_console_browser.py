@@ -269,6 +269,12 @@ def test_screenshot_of_the_running_page(rig: Rig, tmp_path: Path) -> None:
     assert path.stat().st_size > 20_000
     perf = rig.js("return window.lffConsole.perf()")
     assert perf["frames"] > 30 and perf["dropped"] == 0
+    # the prominent channel controls show the node's values (the channel has uninitialised parameters too)
+    from selenium.webdriver.common.by import By
+
+    for name in ("forward.delay_s", "backward.delay_s"):
+        field = rig.row("key-params", "/channel", name).find_element(By.CSS_SELECTOR, ".pfield")
+        assert float(field.get_attribute("value")) == 0.015, name
 
 
 def test_alpha_max_slider_sets_the_node_parameter(rig: Rig) -> None:

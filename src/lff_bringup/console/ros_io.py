@@ -46,7 +46,7 @@ def _ros_argv(prog: str, ros_args: Sequence[str]) -> list[str]:
 class StateReader:
     """The state topics' subscriptions in their own Context, *polled*: no executor and no Python callback
     per message. Each :meth:`drain` takes every sample waiting in the subscription's history (KEEP_LAST
-    1000: a second of samples) as serialized bytes, in one loop of C calls; the server drains
+    1000, RELIABLE: a second of samples) as serialized bytes, in one loop of C calls; the server drains
     about 30 times a second. A sample can only be lost when a drain comes more than ~1 s late; the batcher
     counts such losses from the gaps in ``seq``. (An EventsExecutor with a callback per message cost this
     process three times the CPU at 3 x 1 kHz.)"""
@@ -68,16 +68,13 @@ class StateReader:
         from rclpy.signals import SignalHandlerOptions
         from std_msgs.msg import Bool
 
-        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-
-        from lff_common.qos import LATCHED_QOS
+        from lff_common.qos import LATCHED_QOS, RECORDER_SUB_QOS
         from lff_interfaces.msg import ChannelStats, MasterState, OperatorTarget, SlaveState
 
-        # BEST_EFFORT with a deep history: the publishers (RELIABLE writers) need no acknowledgements from
-        # this reader (no heartbeat / ACKNACK work in the control process for it); a sample is lost only if
-        # the history (1 s) overflows between two drains, and the batcher counts it from the seq gaps
-        state_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT,
-                               durability=DurabilityPolicy.VOLATILE)
+        # RELIABLE with a deep history, as the recorder reads them: a sample is lost only if the console
+        # falls a whole history (1 s) behind; BEST_EFFORT lost a few samples under load here (issue 12:
+        # every sample reaches the browser) for no measurable gain in the loop's timing
+        state_qos = RECORDER_SUB_QOS
 
         ctx = Context()
         try:

@@ -819,7 +819,14 @@ class ParameterClient:
         if len(descs.descriptors) != len(names) or len(values) != len(names):
             descs_by = self._declared_descriptors(names)
             names = [n for n in names if n in descs_by]
-            got = {n: v for n, v in zip(names, self._get_raw(names))}
+            got = dict(zip(names, self._get_raw(names)))
+            if len(got) != len(names):
+                # rclpy answers a get of several names with nothing at all when one of them is declared but
+                # uninitialised (a statically typed parameter without a value): ask one by one
+                for n in names:
+                    one = self._get_raw([n])
+                    if one:
+                        got[n] = one[0]
             return {n: ParameterInfo(n, descs_by[n], got.get(n, ParameterValue())) for n in names}
         return {
             n: ParameterInfo(n, d, v) for n, d, v in zip(names, descs.descriptors, values)

@@ -80,7 +80,8 @@
                 consts: [["slave", "wall.position", "wall"]] },
     forces: { el: "plot-forces", lines: [["m", "f_h", "F_h"], ["s", "f_e", "F_e (slave)"], ["m", "u", "u (command)"],
                                          ["m", "f_m", "F~_m"]] },
-    alpha: { el: "plot-alpha", lines: [["m", "alpha", "alpha"]], consts: [["master_controller", "gain.alpha_max", "alpha_max"]] },
+    alpha: { el: "plot-alpha", lines: [["m", "alpha", "alpha"]], consts: [["master_controller", "gain.alpha_max", "alpha_max"]],
+             fromZero: true },
     damping: { el: "plot-damping", lines: [["m", "gamma", "gamma"], ["m", "beta", "beta"]] },
     observers: { el: "plot-observers", lines: [["m", "e_gain", "gain port"], ["m", "w_m", "W_M"], ["s", "w_s", "W_S"]] },
   };
@@ -91,9 +92,18 @@
       const ser = [{ label: "t [s]" }];
       c.lines.forEach((l, i) => ser.push(series(l[2], i)));
       (c.consts || []).forEach((k, i) => ser.push(series(k[2], c.lines.length + i, true)));
+      // y range: the data's, padded; never narrower than 1e-3 (a constant line gets readable ticks), and from 0
+      // for gains (alpha against alpha_max)
+      const yRange = (u, lo, hi) => {
+        if (!(lo <= hi)) return [0, 1];
+        if (c.fromZero) { lo = Math.min(0, lo); hi = Math.max(0, hi); }
+        const span = Math.max(hi - lo, 1e-3 * Math.max(1, Math.abs(hi)));
+        return [lo - 0.08 * span, hi + 0.08 * span];
+      };
       const opts = {
-        width: Math.max(400, el.clientWidth - 4), height: 170, series: ser, legend: { live: false },
-        scales: { x: { time: false } }, axes: [{ label: "" }, { size: 60 }], cursor: { drag: { x: false, y: false } },
+        width: Math.max(400, el.clientWidth - 4), height: 190, series: ser, legend: { live: false },
+        scales: { x: { time: false }, y: { range: yRange } },
+        axes: [{ label: "" }, { size: 60, space: 20 }], cursor: { drag: { x: false, y: false } },
       };
       plots[name] = { u: new uPlot(opts, [[], ...ser.slice(1).map(() => [])], el), cfg: c, cols: 0, drawn: null };
     }
@@ -140,7 +150,8 @@
       const data = [xs];
       for (const [stream, field] of p.cfg.lines) data.push(decimate(rings[stream], field, t1, W, ncol));
       for (const [node, name] of p.cfg.consts || []) {
-        const v = paramValue(node, name);
+        let v = paramValue(node, name);
+        if (name === "wall.position" && paramValue("slave", "wall.enabled") === false) v = null;  // no wall
         data.push(new Array(2 * ncol).fill(typeof v === "number" ? v : null));
       }
       p.drawn = data;
@@ -471,7 +482,7 @@
     $("seek").addEventListener("change", () => request("replay", { action: "seek", position: parseFloat($("seek").value) }));
     $("speed").addEventListener("change", () => request("replay", { action: "speed", speed: parseFloat($("speed").value) }));
     window.addEventListener("resize", () => {
-      for (const p of Object.values(plots)) p.u.setSize({ width: Math.max(400, $(p.cfg.el).clientWidth - 4), height: 170 });
+      for (const p of Object.values(plots)) p.u.setSize({ width: Math.max(400, $(p.cfg.el).clientWidth - 4), height: 190 });
       st.dirty = true;
     });
     setInterval(() => { if (st.statusDirty) { st.statusDirty = false; renderStatus(); } }, 200);
