@@ -359,3 +359,39 @@ def test_token_guards_the_page_and_the_websocket(tmp_path: Path) -> None:
 
     assert asyncio.run(scenario()) == [403, 403, 403, 403, 200, 200, 200, 404, "hello"]
     assert server.url.endswith("?token=s3cret")
+
+
+def test_describe_all_reads_values_beside_an_uninitialised_parameter() -> None:
+    """The channel declares ``forward.types`` without a value; rclpy then answers a get of all names with
+    nothing. The console's parameter panel still needs every other value (ParameterClient.describe_all)."""
+    rclpy = pytest.importorskip("rclpy")
+    import threading
+
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+
+    from lff_bringup.params.client import ParamSession
+
+    domain = int(os.environ.get("ROS_DOMAIN_ID", "0") or 0)
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    node = rclpy.create_node(f"lff_uninit_{os.getpid()}", context=ctx)
+    node.declare_parameter("delay_s", 0.015)
+    node.declare_parameter("types", Parameter.Type.STRING_ARRAY)  # declared, no value
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    stop = threading.Event()
+    spinner = threading.Thread(target=lambda: [ex.spin_once(timeout_sec=0.05) for _ in iter(stop.is_set, True)])
+    spinner.start()
+    try:
+        with ParamSession(timeout=10.0, domain_id=domain) as session:
+            infos = session.client(f"/lff_uninit_{os.getpid()}").describe_all()
+        assert infos["delay_s"].python_value == 0.015
+        assert infos["types"].python_value is None
+    finally:
+        stop.set()
+        spinner.join(timeout=5)
+        ex.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
