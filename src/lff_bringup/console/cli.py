@@ -21,7 +21,9 @@ def build_parser() -> argparse.ArgumentParser:
         prog="lff-console",
         description="Live console in the browser: plots of every sample of the running teleoperation, the "
                     "nodes' parameters, e-stop / reset / start (a software stop, not a safety-rated one). "
-                    "With --bag, a recorded bag replayed into the same panels.")
+                    "With --bag, a recorded bag replayed into the same panels.",
+        epilog="ROS arguments go after --ros-args (remappings of the topics it reads, e.g. -r /lff/master/state:=...). "
+               "docs/console.md")
     p.add_argument("--port", type=int, default=8080, help="TCP port (default 8080; 0 = any free port)")
     p.add_argument("--host", default="127.0.0.1",
                    help="address to bind (default 127.0.0.1, this machine only; 0.0.0.0 lets anyone on the "
