@@ -395,3 +395,43 @@ def test_describe_all_reads_values_beside_an_uninitialised_parameter() -> None:
         ex.shutdown()
         node.destroy_node()
         rclpy.shutdown(context=ctx)
+
+
+def test_layout_fast_path_matches_the_general_decoder_on_mixed_batches() -> None:
+    """Batches where a string changes length (or not: 'free' and 'contact' pad to one size) or a per-DoF
+    array is empty in some messages decode exactly as the bag reader's general decoder does."""
+    pytest.importorskip("rclpy")
+    msgs_mod = pytest.importorskip("lff_interfaces.msg")
+    from rclpy.serialization import serialize_message
+
+    from lff_bringup.bag.reader import decode_columns
+    from lff_bringup.console.streams import SLAVE, STREAM_TYPES, TARGET, StreamDecoder
+
+    rng = np.random.default_rng(3)
+    d = StreamDecoder()
+    batches = {MASTER: [], SLAVE: [], TARGET: []}
+    for i in range(60):
+        m = msgs_mod.MasterState()
+        m.seq, m.state = i, ("waiting", "active", "estop", "ready", "fault")[i % 5]
+        for name in ("alpha", "gamma", "f_h", "f_e", "force_command", "position", "e_obs_channel", "beta"):
+            setattr(m, name, [float(rng.normal())])
+        m.fault_reason = "x" * (i % 3)
+        batches[MASTER].append(bytes(serialize_message(m)))
+        s = msgs_mod.SlaveState()
+        s.seq = i
+        for name in ("x_cmd", "position", "f_e", "e_obs_channel"):
+            setattr(s, name, [float(rng.normal())] if i % 4 else [])
+        batches[SLAVE].append(bytes(serialize_message(s)))
+        t = msgs_mod.OperatorTarget()
+        t.position, t.phase, t.trajectory_time = float(rng.normal()), ("free", "contact")[i % 2], i * 1e-3
+        batches[TARGET].append(bytes(serialize_message(t)))
+    for stream, msgs in batches.items():
+        for lo, hi in ((0, 60), (0, 1), (10, 45)):
+            fast = d.decode(stream, msgs[lo:hi])
+            slow = d.from_columns(stream, decode_columns(msgs[lo:hi], STREAM_TYPES[stream], d.store))
+            np.testing.assert_array_equal(fast[0], slow[0])
+            for k in slow[1]:
+                np.testing.assert_array_equal(fast[1][k], slow[1][k], err_msg=f"{stream}.{k}")
+            for k in slow[2]:
+                assert list(fast[2][k]) == list(slow[2][k]), (stream, k)
+    assert d._layouts  # the fast path was taken

@@ -121,7 +121,7 @@ class StreamDecoder:
 
     def __init__(self, typestore: Any | None = None) -> None:
         self.store = typestore if typestore is not None else lff_typestore()
-        self._layouts: dict[tuple[str, int], tuple[dict[str, tuple[str, int, int]], list[tuple[int, int]]]] = {}
+        self._layouts: dict[tuple[str, int], list[tuple[dict[str, tuple[str, int, int]], list[tuple[int, int]]]]] = {}
         self._seq_cache: dict[str, frozenset[str]] = {}
 
     def from_columns(self, stream: str, cols: Mapping[str, np.ndarray]) -> tuple[np.ndarray, dict[str, np.ndarray], dict[str, np.ndarray]]:
@@ -147,7 +147,7 @@ class StreamDecoder:
         return t, fields, text
 
     def decode(self, stream: str, messages: list[bytes]) -> tuple[np.ndarray, dict[str, np.ndarray], dict[str, np.ndarray]]:
-        cols = self._same_layout(stream, messages)
+        cols = self._by_layout(stream, messages)
         if cols is None:
             cols = decode_columns(messages, STREAM_TYPES[stream], self.store)
         return self.from_columns(stream, cols)
@@ -189,39 +189,94 @@ class StreamDecoder:
                 raise ValueError(f"{typename}.{fname}: no fixed layout")
         return p
 
+    def _by_layout(self, stream: str, messages: list[bytes]) -> dict[str, np.ndarray] | None:
+        """The fast path for a batch of a few layouts (a state or phase string changing length mid-batch):
+        each group of one message size decoded with its layout, the rows put back in arrival order."""
+        sizes = [len(m) for m in messages]
+        first = sizes[0] if sizes else 0
+        if all(n == first for n in sizes):
+            return self._same_layout(stream, messages)
+        groups: dict[int, list[int]] = {}
+        for i, n in enumerate(sizes):
+            groups.setdefault(n, []).append(i)
+        if len(groups) > 8:
+            return None
+        parts = []
+        for idx in groups.values():
+            cols = self._same_layout(stream, [messages[i] for i in idx])
+            if cols is None:
+                return None
+            parts.append((idx, cols))
+        order = np.argsort(np.concatenate([np.asarray(idx) for idx, _ in parts]), kind="stable")
+        out: dict[str, np.ndarray] = {}
+        for name in parts[0][1]:
+            try:
+                out[name] = np.concatenate([cols[name] for _, cols in parts])[order]
+            except (ValueError, KeyError):  # per-DoF arrays of different lengths: the general path
+                return None
+        return out
+
     def _same_layout(self, stream: str, messages: list[bytes]) -> dict[str, np.ndarray] | None:
-        if not messages:
-            return None
+        """Messages of one size: rows split by layout (the length prefixes found by walking a row), each
+        subset decoded with 2-D views, put back in order; None when a row cannot be walked."""
         size = len(messages[0])
-        if size < 4 or messages[0][:2] != b"\x00\x01" or any(len(m) != size for m in messages):
+        if size < 4 or messages[0][:2] != b"\x00\x01":
             return None
-        layout = self._layouts.get((stream, size))
-        try:
+        m = np.frombuffer(b"".join(messages), dtype=np.uint8).reshape(len(messages), size)[:, 4:]
+        known = self._layouts.setdefault((stream, size), [])
+        remaining = np.arange(len(messages))
+        parts: list[tuple[np.ndarray, dict[str, np.ndarray]]] = []
+        while remaining.size:
+            rows = m[remaining]
+            layout = next((lay for lay in known if self._matches(rows[:1], lay[1])[0]), None)
             if layout is None:
-                leaves: dict[str, tuple[str, int, int]] = {}
-                prefixes: list[tuple[int, int]] = []
-                body = memoryview(messages[0])[4:]
-                if self._walk(STREAM_TYPES[stream], body.tobytes(), 0, "", leaves, prefixes) > len(body):
+                try:
+                    leaves: dict[str, tuple[str, int, int]] = {}
+                    prefixes: list[tuple[int, int]] = []
+                    if self._walk(STREAM_TYPES[stream], rows[0].tobytes(), 0, "", leaves, prefixes) > size - 4:
+                        return None
+                except (ValueError, struct.error):
                     return None
                 layout = (leaves, prefixes)
-                self._layouts[(stream, size)] = layout
-        except (ValueError, struct.error):
-            return None
-        leaves, prefixes = layout
-        m = np.frombuffer(b"".join(messages), dtype=np.uint8).reshape(len(messages), size)[:, 4:]
-        for off, n in prefixes:
-            if np.any(np.ascontiguousarray(m[:, off:off + 4]).view("<u4")[:, 0] != n):
-                self._layouts.pop((stream, size), None)  # another layout of the same size: the general path
-                return None
+                known.append(layout)
+                if len(known) > 8:
+                    known.pop(0)
+            ok = self._matches(rows, layout[1])
+            parts.append((remaining[ok], self._columns(rows[ok], layout[0], stream)))
+            remaining = remaining[~ok]
+        if len(parts) == 1:
+            return parts[0][1]
+        order = np.argsort(np.concatenate([idx for idx, _ in parts]), kind="stable")
         out: dict[str, np.ndarray] = {}
+        for name in parts[0][1]:
+            try:
+                out[name] = np.concatenate([cols[name] for _, cols in parts])[order]
+            except (ValueError, KeyError):
+                return None
+        return out
+
+    @staticmethod
+    def _matches(rows: np.ndarray, prefixes: list[tuple[int, int]]) -> np.ndarray:
+        ok = np.ones(rows.shape[0], dtype=bool)
+        for off, n in prefixes:
+            if off + 4 > rows.shape[1]:
+                return np.zeros(rows.shape[0], dtype=bool)
+            ok &= np.ascontiguousarray(rows[:, off:off + 4]).view("<u4")[:, 0] == n
+        return ok
+
+    def _columns(self, rows: np.ndarray, leaves: dict[str, tuple[str, int, int]], stream: str) -> dict[str, np.ndarray]:
+        out: dict[str, np.ndarray] = {}
+        seqs = self._seq_fields(stream)
         for name, (dt, off, n) in leaves.items():
             if dt == "str":
-                raw = np.ascontiguousarray(m[:, off:off + max(n - 1, 0)])
-                out[name] = raw.view(f"S{max(n - 1, 1)}")[:, 0] if n > 1 else np.full(len(messages), b"", dtype="S1")
+                if n > 1:
+                    out[name] = np.ascontiguousarray(rows[:, off:off + n - 1]).view(f"S{n - 1}")[:, 0]
+                else:
+                    out[name] = np.full(rows.shape[0], b"", dtype="S1")
             else:
                 width = np.dtype(dt).itemsize
-                vals = np.ascontiguousarray(m[:, off:off + width * n]).view(dt)
-                out[name] = vals if n != 1 or name in self._seq_fields(stream) else vals[:, 0]
+                vals = np.ascontiguousarray(rows[:, off:off + width * n]).view(dt)
+                out[name] = vals if name in seqs else vals[:, 0]
         return out
 
     def _seq_fields(self, stream: str) -> frozenset[str]:
