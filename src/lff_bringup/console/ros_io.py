@@ -69,7 +69,12 @@ class StateReader:
         from std_msgs.msg import Bool
 
         from lff_common.qos import LATCHED_QOS, RECORDER_SUB_QOS
-        from lff_interfaces.msg import ChannelStats, MasterState, OperatorTarget, SlaveState
+        from lff_interfaces.msg import (
+            ChannelStats,
+            MasterState,
+            OperatorTarget,
+            SlaveState,
+        )
 
         # RELIABLE with a deep history, as the recorder reads them: a sample is lost only if the console
         # falls a whole history (1 s) behind; BEST_EFFORT lost a few samples under load here (issue 12:
