@@ -29,6 +29,8 @@ import os
 import sys
 from collections.abc import Sequence
 
+from lff_common.realtime import DEFAULT_RT_PRIORITY, reset_inherited_realtime, rt_permitted
+
 from ..config import ConfigError
 from .compose import run_compose
 from .console_proc import start_console, stop_console
@@ -49,15 +51,26 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_CONFIG
     if plan.domain_id is not None:
         os.environ["ROS_DOMAIN_ID"] = str(plan.domain_id)
-    if plan.args.rt_priority:
-        # before rclpy and DDS start their threads, and before any child is forked: all inherit it
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(plan.args.rt_priority))
-        except (PermissionError, OSError) as exc:
-            print(f"lff-bringup: error: --rt-priority {plan.args.rt_priority}: cannot set SCHED_FIFO ({exc}); "
-                  "needs root, CAP_SYS_NICE or an rtprio limit (ulimit -r)", file=sys.stderr)
+    inherited = reset_inherited_realtime()  # before rclpy starts any thread
+    if inherited:
+        log(f"inherited {inherited} reset to SCHED_OTHER: only the control threads run real time (--rt-priority)")
+    # Real time: only the control threads, set once the nodes exist (compose.py, graph.run_node); here only
+    # whether the machine permits it. auto falls back to normal scheduling and says so.
+    requested = plan.args.rt_priority
+    if requested == "auto":
+        ok, why = rt_permitted(DEFAULT_RT_PRIORITY)
+        plan.rt_priority, plan.rt_reason = (DEFAULT_RT_PRIORITY if ok else 0), f"auto: {why}"
+    elif requested:
+        ok, why = rt_permitted(int(requested))
+        if not ok:
+            print(f"lff-bringup: error: --rt-priority {requested}: {why}", file=sys.stderr)
             return EXIT_CONFIG
-        log(f"SCHED_FIFO priority {plan.args.rt_priority} (inherited by the node processes and DDS threads)")
+        plan.rt_priority, plan.rt_reason = int(requested), f"--rt-priority {requested}"
+    else:
+        plan.rt_priority, plan.rt_reason = 0, "--rt-priority 0"
+    log(f"scheduling: SCHED_FIFO {plan.rt_priority} for the control threads, the DDS receive threads one below, "
+        "the other threads SCHED_OTHER "
+        f"({plan.rt_reason})" if plan.rt_priority else f"scheduling: normal (SCHED_OTHER) ({plan.rt_reason})")
     console = start_console(plan.args.console, ros_args=plan.ros_args) if plan.args.console is not None else None
     stop = StopFlag()
     state = RunState(plan, stop)
