@@ -33,6 +33,7 @@ from lff_common.realtime import DEFAULT_RT_PRIORITY, reset_inherited_realtime, r
 
 from ..config import ConfigError
 from .compose import run_compose
+from .console_proc import start_console, stop_console
 from .isolate import run_isolate
 from .monitor import live_metrics
 from .plan import EXIT_CONFIG, Plan, StartupError, log, parse_args, prepare
@@ -70,6 +71,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     log(f"scheduling: SCHED_FIFO {plan.rt_priority} for the control threads, the DDS receive and event threads one below, "
         "the other threads SCHED_OTHER "
         f"({plan.rt_reason})" if plan.rt_priority else f"scheduling: normal (SCHED_OTHER) ({plan.rt_reason})")
+    console = start_console(plan.args.console, ros_args=plan.ros_args) if plan.args.console is not None else None
     stop = StopFlag()
     state = RunState(plan, stop)
     log(f"{plan.args.mode} / {plan.args.layout} / method {plan.method[0]}/{plan.method[1]} / nodes "
@@ -78,6 +80,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         code = run_compose(state) if plan.args.layout == "compose" else run_isolate(state)  # isolate/split/groups
     finally:
         stop.restore()
+        if console is not None:
+            stop_console(console)
     if stop.is_set() and not state.failure:
         state.status = f"stopped by {stop.signal_name}"
     summary = build_summary(state)
