@@ -88,17 +88,15 @@ def test_tap_bag_equals_a_dds_recorders_bag(tmp_path: Path) -> None:
     env = fi.graph_env(domain)
     dds_bag, tap_bag = tmp_path / "dds", tmp_path / "tap"
     exe = str(Path(sys.executable).parent / "lff-recorder")
-    # the reference: a DDS recorder that keeps up with a real-time graph (default --rt-priority auto) on a
-    # busy machine, real time itself where permitted, below the loop (KEEP_LAST 10 publishers: a reader
-    # more than 10 ms behind cannot be repaired)
-    rt = bool(_rt_args())
     rec = subprocess.Popen([exe, "--ros-args", "-r", "__node:=dds_recorder", "-p", f"bag:={dds_bag}",
                             "-p", "record_parameters:=false"], env=env, start_new_session=True,
-                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-                           preexec_fn=(lambda: os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(40))) if rt else None)
+                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     try:
+        # normal scheduling: the reference DDS recorder (a normal process) must keep up with the publishers'
+        # KEEP_LAST 10 history; what is compared is the bytes, not the timing
         proc = subprocess.run([sys.executable, "-m", "lff_bringup.bringup", "--record", str(tap_bag), "--duration", "4",
-                               "--quiet", "--domain-id", str(domain)], env=env, capture_output=True, text=True, timeout=180)
+                               "--quiet", "--domain-id", str(domain), "--rt-priority", "0"],
+                              env=env, capture_output=True, text=True, timeout=180)
         assert proc.returncode == 0, proc.stderr[-3000:]
     finally:
         time.sleep(1.0)  # the DDS recorder's reliable readers take the last messages

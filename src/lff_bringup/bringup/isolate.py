@@ -134,6 +134,17 @@ def run_isolate(state: RunState) -> int:
     mon = Monitor(ctx, record_states=want_traces)
     master_watch = _MasterWatch(mon) if any(n.name == "master_controller" for n in plan.nodes) else None
     executor.add_node(mon.node)
+    if plan.rt_priority:
+        # the supervisor's monitor judges matching and node deaths from its view of the graph: under a
+        # real-time graph its DDS threads at SCHED_OTHER saw peers too late (start-up checks timed out);
+        # 10 below the loops, like the recorder
+        from lff_common.realtime import RealtimeError, make_control_thread_realtime, make_receive_threads_realtime
+
+        try:
+            make_control_thread_realtime(_group_priority(plan.rt_priority, [G.RECORDER]))
+            make_receive_threads_realtime(max(1, _group_priority(plan.rt_priority, [G.RECORDER]) - 1))
+        except RealtimeError as exc:
+            log(f"WARNING: supervisor not real time: {exc}")
     env = child_env(plan.domain_id)
     code = EXIT_OK
 
