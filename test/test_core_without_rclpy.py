@@ -44,6 +44,7 @@ CHILD = textwrap.dedent(
     import lff_channel
     import lff_channel.delay_line
     import lff_common.tdpn
+    import lff_common.driver_msgs
     import lff_master.core
     import lff_slave.core
     import lff_bringup.offline.lockstep

@@ -14,6 +14,8 @@ import struct
 import numpy as np
 from numpy.typing import NDArray
 
+from .driver_msgs import MalformedMessage, UnsupportedEncoding, full_name, input_decoder
+
 __all__ = [
     "wrench_to_array",
     "array_to_wrench",
@@ -33,6 +35,7 @@ __all__ = [
     "OperatorTargetPacker",
     "MASTER_STATE_ARRAYS",
     "SLAVE_STATE_ARRAYS",
+    "driver_input_parser",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -92,8 +95,6 @@ _D6 = struct.Struct("<6d")
 _Q = struct.Struct("<Q")
 
 
-class MalformedMessage(ValueError):
-    """Serialised bytes that do not hold the expected message (truncated, bad string, wrong layout)."""
 
 
 def _guard(fn):
@@ -378,3 +379,48 @@ class OperatorTargetPacker:
         s = self._layouts.get((len(self._frame), len(ph)))
         return s.pack(_ENCAPS, sec, nanosec, len(self._frame) + 1, self._frame, float(position), float(velocity),
                       len(ph) + 1, ph, segment, float(trajectory_time))
+
+
+def _rclpy_driver_decode(type_name: str, data: bytes, n: int) -> tuple:
+    """rclpy's deserialisation of a driver input in an encapsulation :mod:`lff_common.driver_msgs` does
+    not read, converted to what its decoders return."""
+    import importlib
+
+    from rclpy.serialization import deserialize_message
+
+    pkg, _, name = full_name(type_name).split("/")
+    m = deserialize_message(data, getattr(importlib.import_module(f"{pkg}.msg"), name))
+    stamp = stamp_to_sec(m.header.stamp) if hasattr(m, "header") else None
+    frame = m.header.frame_id if hasattr(m, "header") else None
+    if type_name in ("WrenchStamped", "Wrench"):
+        values = tuple(wrench_to_array(getattr(m, "wrench", m), 6)[:n])
+    elif type_name in ("TwistStamped", "Twist"):
+        values = tuple(twist_to_array(getattr(m, "twist", m), 6)[:n])
+    elif type_name == "PoseStamped":
+        p = m.pose.position
+        values = (p.x, p.y, p.z)[:n]
+    elif type_name == "Point":
+        values = (m.x, m.y, m.z)[:n]
+    else:  # Float64MultiArray
+        values = tuple(m.data)
+        if len(values) != n:
+            raise MalformedMessage(f"Float64MultiArray with {len(values)} values, expected {n}")
+    return stamp, frame, tuple(float(v) for v in values)
+
+
+def driver_input_parser(type_name: str):
+    """The raw-CDR parser of a driver input of the declared ``type_name`` (``lff_common.driver_msgs``):
+    ``parse(data, n) -> (stamp [s] or None, frame_id or None, values)``, None where the type has no
+    header; XCDR1 decoded without rclpy, another encapsulation deserialised by rclpy. Raises
+    :class:`MalformedMessage` and nothing else on bad bytes."""
+    decode = input_decoder(type_name)
+    fallback = _guard(_rclpy_driver_decode)
+
+    def parse(data: bytes, n: int) -> tuple:
+        try:
+            return decode(data, n)
+        except UnsupportedEncoding:
+            return fallback(type_name, data, n)
+
+    parse.__name__ = f"parse_{type_name}"
+    return parse
