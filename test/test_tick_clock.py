@@ -148,3 +148,58 @@ def test_x_m_follows_the_device_when_the_timer_skips_calls() -> None:
         worst_nominal = max(worst_nominal, abs(nominal.x_m[0] - x_true))
     assert worst <= 2 * 0.3 * P  # +-1 period of counting (the first call's phase) + the held velocity
     assert worst_nominal > 1e-3
+
+
+def test_measured_device_position_leaves_no_x_cmd_drift_when_ticks_are_skipped() -> None:
+    """The same device and timer (3 % of the calls skipped, the others up to 0.6 periods late), each call
+    integrating over the nominal period (no TickClock: the worst case of the test above), but with the
+    device's measured position (issue 14): x_m, sent as x_cmd, is the device's position at every call
+    (exactly, up to rounding), where integration drifted > 1 mm. With the position missing on 20 % of the
+    calls (a slower or lossy driver), the calls without a sample integrate V_m from the last measured
+    value: the error stays within those calls' motion and never accumulates."""
+    rng = np.random.default_rng(11)
+    params = MasterParams()
+    measured, sparse, integrated = MasterController(1, P), MasterController(1, P), MasterController(1, P)
+    w = 2.0 * np.pi * 0.5
+    worst, worst_sparse, worst_integrated = 0.0, 0.0, 0.0
+    x_true, last, slot, gap = 0.0, 0, 0, 0
+    while slot < 10_000:
+        slot += 2 if rng.random() < 0.03 else 1
+        v = 0.3 * float(np.sin(w * last * P))
+        x_true += v * (slot - last) * P
+        last = slot
+        step = measured.step(params, MasterInputs(None, np.array([v]), np.zeros(1), np.zeros(1), np.zeros(1),
+                                                  x_m_measured=np.array([x_true])))
+        assert step.x_measured
+        has_sample = rng.random() >= 0.2
+        gap = 0 if has_sample else gap + 1
+        sp = sparse.step(params, MasterInputs(None, np.array([v]), np.zeros(1), np.zeros(1), np.zeros(1),
+                                              x_m_measured=np.array([x_true]) if has_sample else None))
+        assert sp.x_measured == has_sample
+        integrated.step(params, _inputs(0.0, v, 0.0))
+        worst = max(worst, abs(measured.x_m[0] - x_true))
+        worst_sparse = max(worst_sparse, abs(sparse.x_m[0] - x_true) / (1 + gap))
+        worst_integrated = max(worst_integrated, abs(integrated.x_m[0] - x_true))
+    assert worst < 1e-12, worst
+    assert worst_sparse <= 2 * 0.3 * P  # per call without a sample: at most one (skipped) period's motion
+    assert worst_integrated > 1e-3  # the drift the measured position removes
+
+
+def test_measured_position_continues_from_the_integrated_x_m_and_falls_back_to_integration() -> None:
+    """The first measured sample fixes the offset so x_m continues where integration had it (a device
+    whose driver reports x = 0.5 m at start does not make x_cmd jump by 0.5 m); a non-finite sample is not
+    used (integration); samples after a gap bring x_m back to the device's position (offset unchanged)."""
+    params = MasterParams()
+    c = MasterController(1, P)
+    for _ in range(10):
+        c.step(params, _inputs(0.0, 0.1, 0.0))  # integrated: 10 periods at 0.1 m/s = 1 mm
+    assert c.x_m[0] == pytest.approx(1e-3)
+    s = c.step(params, MasterInputs(None, np.array([0.1]), np.zeros(1), np.zeros(1), np.zeros(1),
+                                    x_m_measured=np.array([0.5])))
+    assert s.x_measured and s.x_m[0] == pytest.approx(1.1e-3)  # continued: + one period's motion
+    s = c.step(params, MasterInputs(None, np.array([0.1]), np.zeros(1), np.zeros(1), np.zeros(1),
+                                    x_m_measured=np.array([np.nan])))
+    assert not s.x_measured and s.x_m[0] == pytest.approx(1.2e-3)
+    s = c.step(params, MasterInputs(None, np.array([0.0]), np.zeros(1), np.zeros(1), np.zeros(1),
+                                    x_m_measured=np.array([0.51])))
+    assert s.x_measured and s.x_m[0] == pytest.approx(0.51 - 0.5 + 1.1e-3)

@@ -36,6 +36,7 @@ __all__ = [
     "MASTER_STATE_ARRAYS",
     "SLAVE_STATE_ARRAYS",
     "driver_input_parser",
+    "message_class",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -384,12 +385,9 @@ class OperatorTargetPacker:
 def _rclpy_driver_decode(type_name: str, data: bytes, n: int) -> tuple:
     """rclpy's deserialisation of a driver input in an encapsulation :mod:`lff_common.driver_msgs` does
     not read, converted to what its decoders return."""
-    import importlib
-
     from rclpy.serialization import deserialize_message
 
-    pkg, _, name = full_name(type_name).split("/")
-    m = deserialize_message(data, getattr(importlib.import_module(f"{pkg}.msg"), name))
+    m = deserialize_message(data, message_class(type_name))
     stamp = stamp_to_sec(m.header.stamp) if hasattr(m, "header") else None
     frame = m.header.frame_id if hasattr(m, "header") else None
     if type_name in ("WrenchStamped", "Wrench"):
@@ -424,3 +422,11 @@ def driver_input_parser(type_name: str):
 
     parse.__name__ = f"parse_{type_name}"
     return parse
+
+
+def message_class(type_name: str) -> type:
+    """The rclpy message class of a declared driver type (``Twist`` -> ``geometry_msgs.msg.Twist``)."""
+    import importlib
+
+    pkg, _, name = full_name(type_name).split("/")
+    return getattr(importlib.import_module(f"{pkg}.msg"), name)

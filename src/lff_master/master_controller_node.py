@@ -12,10 +12,14 @@ Per tick, exactly like the offline lockstep simulation (``lff_bringup.offline.lo
 - outputs: the force command, what the slave receives (V_m, F_h, the master port energy with x_m as the
   position; x_m is integrated by the core from V_m) and ``MasterState`` (every tick, every field).
 
-Topics (absolute, remappable): subscribes ``/lff/master/ft_wrench`` (WrenchStamped, frame ``ft_frame_id``),
-``/lff/master/device_twist`` (Twist in ``command_frame_id``), ``/lff/master/from_slave/{wrench, coupling_wrench,
-energy, twist}`` (the energy's position is x_s; x_s and the twist V_s feed the four-channel coupling), ``/lff/estop``; publishes ``/lff/master/force_command``, ``/lff/master/to_slave/{twist, wrench,
-energy}``, ``/lff/master/state``. Services ``~/estop``, ``~/reset``. See docs/nodes.md.
+Topics (absolute, remappable): subscribes ``/lff/master/ft_wrench`` (``types.ft_wrench``: WrenchStamped in
+frame ``ft_frame_id``, or Wrench), ``/lff/master/device_twist`` (``types.device_twist``: Twist or TwistStamped,
+in ``command_frame_id``), ``/lff/master/device_position`` (``types.device_position``: PoseStamped in
+``command_frame_id`` or Point; only when not ``none``: the measured x_m), ``/lff/master/from_slave/{wrench,
+coupling_wrench, energy, twist}`` (the energy's position is x_s; x_s and the twist V_s feed the four-channel
+coupling), ``/lff/estop``; publishes ``/lff/master/force_command`` (``types.force_command``: WrenchStamped,
+Wrench or Float64MultiArray), ``/lff/master/to_slave/{twist, wrench, energy}``, ``/lff/master/state``.
+Services ``~/estop``, ``~/reset``. See docs/nodes.md and docs/hardware.md (the driver types).
 """
 
 from __future__ import annotations
@@ -32,11 +36,14 @@ from geometry_msgs.msg import Twist, WrenchStamped
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.node import Node
 
+from lff_common.driver_msgs import NO_POSITION, check_position_dof, command_encoder
 from lff_common.msg_convert import (
     MasterStatePacker,
     PortEnergyPacker,
     TwistPacker,
     WrenchStampedPacker,
+    driver_input_parser,
+    message_class,
     parse_twist,
     parse_wrench_stamped,
 )
@@ -59,6 +66,7 @@ ACK_WAIT_S = 1.0
 TOPICS = {
     "ft": "/lff/master/ft_wrench",
     "twist": "/lff/master/device_twist",
+    "position": "/lff/master/device_position",
     "command": "/lff/master/force_command",
     "slave_wrench": "/lff/master/from_slave/wrench",
     "slave_coupling": "/lff/master/from_slave/coupling_wrench",
@@ -85,6 +93,7 @@ class MasterConfig:
 
 def build_master_config(v: Mapping[str, Any]) -> MasterConfig:
     """The node's snapshot; raises ValueError (with the reason) on inconsistent values."""
+    check_position_dof(str(v["types.device_position"]), int(v["n_dof"]))
     if float(v["ft.saturation"]) > float(v["ft.max_abs"]):
         raise ValueError(
             f"ft.saturation ({v['ft.saturation']} N) must not exceed ft.max_abs ({v['ft.max_abs']} N): "
@@ -117,7 +126,10 @@ class MasterControllerNode(ControlNode, Node):
             "slave_coupling": InputValidator("slave coupling F_c", n),
             "slave_energy": InputValidator("slave energy", n),
             "slave_twist": InputValidator("slave twist V_s", n),
+            "position": InputValidator("device_position", n),
         }
+        self.types = {k: str(v[f"types.{k}"]) for k in ("ft_wrench", "device_twist", "force_command", "device_position")}
+        self._has_position = self.types["device_position"] != NO_POSITION
         self._configure_validators(v, cfg)
         self.supervisor = SafetySupervisor(LOCAL_INPUTS, REMOTE_INPUTS, cfg.safety, remote_label="slave data")
         self._state_out = self.supervisor.update(time.monotonic(), cfg.safety)
@@ -130,6 +142,9 @@ class MasterControllerNode(ControlNode, Node):
         self._ft: np.ndarray = zero.copy()
         self._ft_used: np.ndarray | None = self._ft
         self._v_m = zero.copy()
+        self._x_meas: np.ndarray = zero.copy()  # newest measured device position, new array per sample
+        self._x_meas_used: np.ndarray | None = self._x_meas
+        self._x_measured_ticks = 0
         self._f_e = zero.copy()
         self._f_c = zero.copy()
         self._e_s = zero.copy()
@@ -146,12 +161,13 @@ class MasterControllerNode(ControlNode, Node):
         self._zero_s: float | None = None
 
         # publishers: everything at 1 kHz is serialised here (raw CDR bytes, msg_convert), MasterState too
-        self._pub_cmd = self.create_publisher(WrenchStamped, TOPICS["command"], CONTROL_PUB_QOS)
+        self._pub_cmd = self.create_publisher(message_class(self.types["force_command"]), TOPICS["command"],
+                                              CONTROL_PUB_QOS)
         self._pub_twist = self.create_publisher(Twist, TOPICS["to_slave_twist"], CONTROL_PUB_QOS)
         self._pub_wrench = self.create_publisher(WrenchStamped, TOPICS["to_slave_wrench"], CONTROL_PUB_QOS)
         self._pub_energy = self.create_publisher(PortEnergy, TOPICS["to_slave_energy"], CONTROL_PUB_QOS)
         self._pub_state = self.create_publisher(MasterState, TOPICS["state"], DIAGNOSTICS_QOS)
-        self._pack_cmd = WrenchStampedPacker(self._command_frame)
+        self._pack_cmd = command_encoder(self.types["force_command"], self._command_frame, n)
         self._pack_twist = TwistPacker()
         self._pack_wrench = WrenchStampedPacker(self._frame_id)
         self._pack_energy = PortEnergyPacker(self._frame_id, n)
@@ -161,8 +177,14 @@ class MasterControllerNode(ControlNode, Node):
 
         # subscriptions: raw CDR (parsed in msg_convert), one-argument callbacks (a (msg, info) callback
         # crashes the EventsExecutor)
-        self._on_ft = sample_callback(self, "ft", "_ft", parse_wrench_stamped)
-        self._on_twist = sample_callback(self, "twist", "_v_m", parse_twist, stamped=False)
+        # the device's driver inputs in their declared types (parsers return no stamp/frame for the types
+        # without a header: then no frame check, and the arrival time feeds the watchdog)
+        self._on_ft = sample_callback(self, "ft", "_ft", driver_input_parser(self.types["ft_wrench"]))
+        self._on_twist = sample_callback(self, "twist", "_v_m", driver_input_parser(self.types["device_twist"]))
+        # the measured position: validated, no watchdog of its own (without new samples x_m integrates V_m)
+        self._on_position = sample_callback(self, "position", "_x_meas",
+                                            driver_input_parser(self.types["device_position"]), feed=False) \
+            if self._has_position else None
         self._on_slave_wrench = sample_callback(self, "slave_wrench", "_f_e", parse_wrench_stamped)
         self._on_slave_coupling = sample_callback(self, "slave_coupling", "_f_c", parse_wrench_stamped)
         self._on_slave_energy = energy_callback(self, "slave_energy", self._e_seq, self._energy_plausible,
@@ -174,12 +196,13 @@ class MasterControllerNode(ControlNode, Node):
         # costs every tick of a composed graph)
         four_channel = cfg.master.architecture == "four_channel"
         for key, mtype, cb in (
-            ("ft", WrenchStamped, self._on_ft),
-            ("twist", Twist, self._on_twist),
+            ("ft", message_class(self.types["ft_wrench"]), self._on_ft),
+            ("twist", message_class(self.types["device_twist"]), self._on_twist),
             ("slave_wrench", WrenchStamped, self._on_slave_wrench),
             ("slave_coupling", WrenchStamped, self._on_slave_coupling),
             ("slave_energy", PortEnergy, self._on_slave_energy),
-        ) + ((("slave_twist", Twist, self._on_slave_twist),) if four_channel else ()):
+        ) + ((("slave_twist", Twist, self._on_slave_twist),) if four_channel else ()) + (
+            (("position", message_class(self.types["device_position"]), self._on_position),) if self._has_position else ()):
             self.create_subscription(mtype, TOPICS[key], cb, CONTROL_SUB_QOS, raw=True)
         self.estop = EstopInterface(self, self.supervisor)
 
@@ -187,7 +210,9 @@ class MasterControllerNode(ControlNode, Node):
         self.get_logger().info(
             f"master controller: {n} DoF at {self.rate_hz:g} Hz, schedule {cfg.master.schedule.kind}, "
             f"passivity {cfg.master.passivity.method}, {cfg.master.architecture} C2 {cfg.master.c2:g}; expecting F/T in frame "
-            f"{v['ft_frame_id']!r}; state {self._state_out.state} ({self._state_out.reason})"
+            f"{v['ft_frame_id']!r}; driver types: F/T {self.types['ft_wrench']}, twist {self.types['device_twist']}, "
+            f"command {self.types['force_command']}, position {self.types['device_position']}; "
+            f"state {self._state_out.state} ({self._state_out.reason})"
         )
 
     # ------------------------------------------------------------------ parameters
@@ -196,7 +221,11 @@ class MasterControllerNode(ControlNode, Node):
         max_age, slave_age = float(v["safety.max_age_s"]), float(v["safety.slave_max_age_s"])
         f_slave = float(v["safety.max_slave_force"])
         self._val["ft"].configure(limit=cfg.master.ft.max_abs_N, max_age_s=max_age, frame_id=ft_frame)
-        self._val["twist"].configure(limit=float(v["safety.max_velocity"]))
+        # (frame and age act only where the declared type has a header: TwistStamped, PoseStamped)
+        self._val["twist"].configure(limit=float(v["safety.max_velocity"]), max_age_s=max_age,
+                                     frame_id=str(v["command_frame_id"]))
+        self._val["position"].configure(limit=float(v["safety.max_position"]), max_age_s=max_age,
+                                        frame_id=str(v["command_frame_id"]))
         self._val["slave_wrench"].configure(limit=f_slave, max_age_s=slave_age, frame_id=slave_frame)
         self._val["slave_coupling"].configure(limit=f_slave, max_age_s=slave_age, frame_id=slave_frame)
         self._val["slave_energy"].configure(max_age_s=slave_age, frame_id=slave_frame)
@@ -241,6 +270,9 @@ class MasterControllerNode(ControlNode, Node):
         # a silent twist stream must not keep integrating x_m with a held velocity
         twist_ok = not self.supervisor.watchdog("twist").expired(now, cfg.safety.input_timeout_s)
         v_m = self._v_m if twist_ok else self._zero
+        x_meas = self._x_meas
+        x_new = x_meas if x_meas is not self._x_meas_used else None  # a new measured position since the last tick
+        self._x_meas_used = x_meas
         try:
             step = self.controller.step(
                 cfg.master,
@@ -248,6 +280,7 @@ class MasterControllerNode(ControlNode, Node):
                     f_h_raw, v_m, self._f_c, self._f_e, self._e_s,
                     fade=out.fade, slave_fade=out.slave_fade, alpha_scale=out.alpha_scale,
                     extra_damping_Ns_m=out.extra_damping_Ns_m, x_s_received=self._x_s, v_s_received=self._v_s,
+                    x_m_measured=x_new,
                 ),
                 self._stats.elapsed,  # periods since the last tick: x_m spans the time that passed
             )
@@ -262,6 +295,8 @@ class MasterControllerNode(ControlNode, Node):
             self._stats.end(t_begin)
             return
         self._last_step = step
+        if step.x_measured:
+            self._x_measured_ticks += 1
         try:
             self._publish(step, out, cfg)
         except RCLError:
@@ -409,6 +444,8 @@ class MasterControllerNode(ControlNode, Node):
             accepted_samples={k: v.accepted for k, v in self._val.items()},
             out_of_order=self._out_of_order,
             controller_errors=self._controller_errors,
+            driver_types=dict(self.types),
+            x_measured_ticks=self._x_measured_ticks,
             state=out.state,
             fault_reason=out.reason,
             fade=out.fade,

@@ -6,6 +6,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
+from lff_common.driver_msgs import COMMAND_TYPES, NO_POSITION, POSITION_TYPES, TWIST_TYPES, WRENCH_TYPES
 from lff_common.paramspec import ParamSpec
 
 from .core.controller import ARCHITECTURES, MasterParams
@@ -20,6 +21,7 @@ __all__ = [
     "MASTER_DEVICE_SIM_PARAMS",
     "SAFETY_PARAMS",
     "DEVICE_SIM_IO_PARAMS",
+    "DRIVER_TYPE_PARAMS",
     "safety_params_from_values",
     "master_params_from_values",
     "device_models_from_values",
@@ -78,6 +80,17 @@ SAFETY_PARAMS: list[ParamSpec] = [
     ParamSpec("safety.max_slave_force", 1000.0, "Slave F_e / F_c samples beyond this magnitude are rejected", "N", 1e-3, 1e5),
 ]
 MASTER_CONTROLLER_PARAMS += SAFETY_PARAMS
+
+# The message types the device's drivers speak (issue 14, lff_common.driver_msgs; docs/hardware.md).
+# Read-only: a topic's type is fixed when the node subscribes.
+DRIVER_TYPE_PARAMS: list[ParamSpec] = [
+    ParamSpec("types.ft_wrench", "WrenchStamped", "Message type of /lff/master/ft_wrench: WrenchStamped (frame ft_frame_id and stamp checked) or Wrench (no header: no frame check, arrival time)", choices=WRENCH_TYPES, read_only=True),
+    ParamSpec("types.device_twist", "Twist", "Message type of /lff/master/device_twist: Twist (no header: arrival time) or TwistStamped (frame command_frame_id and stamp checked)", choices=TWIST_TYPES, read_only=True),
+    ParamSpec("types.force_command", "WrenchStamped", "Message type of /lff/master/force_command: WrenchStamped (frame command_frame_id), Wrench, or Float64MultiArray (n_dof values in the order force x y z, torque x y z)", choices=COMMAND_TYPES, read_only=True),
+    ParamSpec("types.device_position", NO_POSITION, "Message type of /lff/master/device_position, the measured device position used for x_m (x_cmd) instead of integrating V_m: none (integrate), PoseStamped (frame command_frame_id and stamp checked) or Point; n_dof <= 3", choices=POSITION_TYPES, read_only=True),
+    ParamSpec("safety.max_position", 10.0, "Device position samples beyond this magnitude are rejected", "m", 1e-3, 1e3),
+]
+MASTER_CONTROLLER_PARAMS += DRIVER_TYPE_PARAMS
 
 MASTER_DEVICE_SIM_PARAMS: list[ParamSpec] = COMMON + [
     ParamSpec("device.mass", 4.0, "Simulated device inertia M (eq. 6)", "kg", 1e-3, 1000.0),

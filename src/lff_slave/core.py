@@ -20,6 +20,14 @@ limited) at the control rate. With it, the force stays continuous, the drift x_c
 at the catch-up velocity only as the budget allows, and a jump of x_cmd (burst, link back after a gap)
 becomes a ramp. In normal streaming x_cmd advances by v_cmd dt per packet, so the bound does not act
 and the applied reference is x_cmd itself.
+
+Pose-command slave (issue 14, docs/hardware.md): a robot behind its own Cartesian impedance controller
+takes a position reference, not a force. The slave then runs the same step with K_d = 0 and C3 = 0, and
+sends ``x_ref`` = x_s + F_c / K_p, the reference whose spring K_p (x_ref - x_s) is exactly the force the
+PC allowed (x_app where neither the fade nor the force bound acts). With K_p set to the robot's
+stiffness, the robot's spring renders what the slave-side TDPA booked, and its damping D_r V_s only
+dissipates: the port stays inside the same energy bound as the force mode. :func:`impedance_plant_step_kernel`
+simulates such a robot (sim mode, offline lockstep, the live tests' stand-in robot).
 """
 
 from __future__ import annotations
@@ -43,6 +51,8 @@ __all__ = [
     "VirtualWallParams",
     "VirtualSlave",
     "plant_step_kernel",
+    "impedance_plant_step_kernel",
+    "IMPEDANCE_SUBSTEPS",
     "slave_step_kernel",
     "wall_force",
     "wall_force_kernel",
@@ -53,6 +63,9 @@ FloatArray = NDArray[np.float64]
 
 # the applied reference follows an increment of x_cmd of up to this many ticks of |v_cmd| at once
 FOLLOW_TICKS = 5.0
+# the simulated robot's impedance controller runs this many times per slave tick (a robot's inner loop
+# is faster than the teleoperation loop; 4 kHz against 1 kHz)
+IMPEDANCE_SUBSTEPS = 4
 
 
 class SlaveParamError(ValueError):
@@ -85,7 +98,9 @@ class SlaveControllerParams:
     """kp_N_m: position gain K_p [N/m]; kd_Ns_m: velocity gain K_d [N s/m]; tdpa: slave-side channel
     PC on; e0_J: initial energy budget [J]; force_limit_N: bound of |F_c| [N]; max_channel_power_W:
     received master energy growing faster than this is rejected as bogus [W]; catchup_velocity_m_s:
-    the applied reference x_app moves toward x_cmd by at most (|v_cmd| + this) dt per tick [m/s]."""
+    the applied reference x_app moves toward x_cmd by at most (|v_cmd| + this) dt per tick [m/s];
+    pose_command: the robot takes the reference x_ref (pose-command slave): K_d and C3 are not used (the
+    robot's impedance damping acts instead; see the module docstring)."""
 
     kp_N_m: float = 2500.0
     kd_Ns_m: float = 40.0
@@ -95,6 +110,12 @@ class SlaveControllerParams:
     max_channel_power_W: float = 1e4
     catchup_velocity_m_s: float = 0.05
     c3: float = 0.0
+    pose_command: bool = False
+
+    @property
+    def kd_applied(self) -> float:
+        """K_d as the step uses it (0 for a pose-command slave)."""
+        return 0.0 if self.pose_command else self.kd_Ns_m
 
     def __post_init__(self) -> None:
         for name in ("kp_N_m", "kd_Ns_m", "e0_J"):
@@ -104,6 +125,9 @@ class SlaveControllerParams:
         v = self.catchup_velocity_m_s
         _require(bool(np.isfinite(v)) and v > 0.0, f"catchup_velocity_m_s must be finite and > 0, got {v}")
         _require(bool(np.isfinite(self.c3)) and self.c3 >= 0.0, f"c3 must be finite and >= 0, got {self.c3}")
+        if self.pose_command:
+            _require(self.kp_N_m > 0.0, "a pose-command slave needs kp_N_m > 0 (the robot's impedance stiffness)")
+            _require(self.c3 == 0.0, "a pose-command slave renders no force feedforward: c3 must be 0")
 
 
 @dataclass(frozen=True)
@@ -255,7 +279,7 @@ class SlaveController:
         e = self.energy
         slave_step_kernel(
             self.x_app, self.x_cmd_prev, self.has_prev, e.e_in, e.e_out, e.e_in_remote, *args,
-            float(params.kp_N_m), float(params.kd_Ns_m), bool(params.tdpa), float(params.e0_J),
+            float(params.kp_N_m), float(params.kd_applied), bool(params.tdpa), float(params.e0_J),
             float(params.force_limit_N), float(params.catchup_velocity_m_s), float(params.c3), float(dt), float(fade),
             f_c, w_s, limited, x_ref,
         )
@@ -264,12 +288,18 @@ class SlaveController:
 
 @dataclass(frozen=True)
 class VirtualSlaveParams:
+    """mass_kg, damping_Ns_m: the virtual slave; impedance_damping_Ns_m: D_r of its simulated impedance
+    controller (pose-command slave; the stiffness is the controller's K_p)."""
+
     mass_kg: float = 2.0
     damping_Ns_m: float = 0.0
+    impedance_damping_Ns_m: float = 40.0
 
     def __post_init__(self) -> None:
         _require(self.mass_kg > 0.0, f"slave mass must be > 0, got {self.mass_kg}")
         _require(self.damping_Ns_m >= 0.0, f"slave damping must be >= 0, got {self.damping_Ns_m}")
+        _require(self.impedance_damping_Ns_m >= 0.0,
+                 f"impedance damping must be >= 0, got {self.impedance_damping_Ns_m}")
 
 
 @dataclass(frozen=True)
@@ -325,6 +355,41 @@ def plant_step_kernel(x: FloatArray, v: FloatArray, f_c: FloatArray, f_e: FloatA
         x[i] = x[i] + v[i] * dt
 
 
+@kernel
+def impedance_plant_step_kernel(x: FloatArray, v: FloatArray, x_ref: FloatArray, mass: float, damping: float,
+                                k_r: float, d_r: float, wall_position: float, wall_stiffness: float,
+                                wall_damping: float, wall_enabled: bool, dt: float, substeps: int,
+                                energy: FloatArray) -> None:
+    """One slave tick of a robot behind its own Cartesian impedance controller (the pose-command slave's
+    plant): ``substeps`` inner steps of dt / substeps, each F_imp = k_r (x_ref - x) - d_r V (stiffness
+    ``k_r`` [N/m], damping ``d_r`` [N s/m], the reference ``x_ref`` [m] held over the tick), the wall's
+    force (:func:`wall_force_kernel`'s law, re-evaluated per inner step) and the mass ``mass`` [kg] with
+    viscous ``damping`` [N s/m], semi-implicit Euler. ``x``, ``v`` updated in place. ``energy[0]``,
+    ``energy[1]`` accumulate the energy the impedance spring k_r (x_ref - x) put into the robot (> 0) and
+    took out (as a positive number) [J]: the slave port's actual energy flow, against which the PC's
+    booking is checked offline."""
+    h = dt / substeps
+    for i in range(x.shape[0]):
+        xi, vi = x[i], v[i]
+        for _ in range(substeps):
+            spring = k_r * (x_ref[i] - xi)
+            f_e = 0.0
+            if wall_enabled and i == 0:
+                pen = xi - wall_position
+                if pen > 0.0:
+                    f_e = _fmax(wall_stiffness * pen + wall_damping * vi, 0.0)
+            a = (spring - d_r * vi - f_e - damping * vi) / mass
+            v_new = vi + a * h
+            x_new = xi + v_new * h
+            w = spring * (x_new - xi)  # the spring's work on the robot over the inner step
+            if w > 0.0:
+                energy[0] += w
+            else:
+                energy[1] -= w
+            xi, vi = x_new, v_new
+        x[i], v[i] = xi, vi
+
+
 @dataclass
 class VirtualSlave:
     """Virtual slave mass: M_s dV_s/dt = F_c - F_e - b_s V_s (semi-implicit Euler). ``x`` and ``v`` are
@@ -346,6 +411,20 @@ class VirtualSlave:
             raise ValueError(f"f_c and f_e must have shape ({n},), got {fc.shape} and {fe.shape}")
         plant_step_kernel(self.x, self.v, fc, fe, float(params.mass_kg), float(params.damping_Ns_m), float(dt))
 
+    def step_impedance(self, params: VirtualSlaveParams, wall: VirtualWallParams, x_ref: FloatArray, k_r: float,
+                       d_r: float, dt: float, energy: FloatArray | None = None) -> None:
+        """One tick under a simulated Cartesian impedance controller tracking ``x_ref``
+        (:func:`impedance_plant_step_kernel`, :data:`IMPEDANCE_SUBSTEPS` inner steps); ``energy`` (2,) accumulates
+        the spring's energy into / out of the robot."""
+        n = self.n_dof
+        ref = np.ascontiguousarray(x_ref, dtype=np.float64)
+        if ref.shape != (n,):
+            raise ValueError(f"x_ref must have shape ({n},), got {ref.shape}")
+        acc = np.zeros(2) if energy is None else energy
+        impedance_plant_step_kernel(self.x, self.v, ref, float(params.mass_kg), float(params.damping_Ns_m), float(k_r),
+                                    float(d_r), float(wall.position_m), float(wall.stiffness_N_m),
+                                    float(wall.damping_Ns_m), bool(wall.enabled), float(dt), IMPEDANCE_SUBSTEPS, acc)
+
 
 def warm_up(n_dof: int) -> None:
     """Compile the slave's kernels for the node's call types, or load them from the on-disk cache, on
@@ -356,3 +435,4 @@ def warm_up(n_dof: int) -> None:
     for _ in range(2):
         step = ctl.step(params, x_cmd=zero.copy(), v_cmd=zero.copy(), x_s=plant.x, v_s=plant.v, dt=0.001, fade=1.0)
         plant.step(VirtualSlaveParams(), step.f_c, wall_force(VirtualWallParams(), plant.x, plant.v), 0.001)
+        plant.step_impedance(VirtualSlaveParams(), VirtualWallParams(), step.x_ref, 2500.0, 40.0, 0.001)

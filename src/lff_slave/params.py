@@ -5,17 +5,22 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
+from lff_common.driver_msgs import COMMAND_TYPES, NO_POSITION, POSITION_TYPES, TWIST_TYPES, WRENCH_TYPES, DriverTypeError, check_position_dof
 from lff_common.paramspec import ParamSpec
 from lff_common.safety import MAX_FADE_TIME_S, SafetyParams
 
 from .core import SlaveControllerParams, VirtualSlaveParams, VirtualWallParams
 
-__all__ = ["SLAVE_PARAMS", "SLAVE_SAFETY_PARAMS", "slave_models_from_values", "slave_safety_from_values"]
+__all__ = ["SLAVE_PARAMS", "SLAVE_SAFETY_PARAMS", "SLAVE_DRIVER_PARAMS", "COMMANDS", "slave_models_from_values",
+           "slave_safety_from_values", "check_slave_drivers"]
+
+COMMANDS = ("force", "pose")
 
 SLAVE_PARAMS: list[ParamSpec] = [
     ParamSpec("n_dof", 1, "Degrees of freedom handled", "", 1, 6, read_only=True),
     ParamSpec("rate_hz", 1000.0, "Control tick rate", "Hz", 100.0, 5000.0, read_only=True),
     ParamSpec("mode", "sim", "sim: integrate the virtual slave and wall; hardware: command a robot driver", choices=("sim", "hardware"), read_only=True),
+    ParamSpec("command", "force", "force: command the coupling force F_c (/lff/slave/command_wrench); pose: command the position reference x_ref = x_s + F_c / K_p as PoseStamped in robot_base_frame_id (/lff/slave/command_pose) for a robot behind its own impedance controller of stiffness controller.kp (controller.kd unused, c3 must be 0; docs/hardware.md)", choices=COMMANDS, read_only=True),
     ParamSpec("controller.kp", 2500.0, "Slave position gain K_p", "N/m", 0.0, 1e5),
     ParamSpec("controller.kd", 40.0, "Slave velocity gain K_d", "N s/m", 0.0, 1e4),
     ParamSpec("controller.tdpa", True, "Slave-side channel TDPA passivity controller on"),
@@ -25,6 +30,7 @@ SLAVE_PARAMS: list[ParamSpec] = [
     ParamSpec("controller.catchup_velocity", 0.05, "The applied position reference follows x_cmd at most this much faster than |v_cmd| (a burst or a jump of x_cmd becomes a ramp; drift left by the PC is paid off at this rate)", "m/s", 1e-3, 100.0),
     ParamSpec("plant.mass", 2.0, "Virtual slave mass (sim mode)", "kg", 1e-3, 1000.0),
     ParamSpec("plant.damping", 0.0, "Virtual slave viscous damping (sim mode)", "N s/m", 0.0, 1000.0),
+    ParamSpec("plant.impedance_damping", 40.0, "Damping D_r of the simulated robot's impedance controller (sim mode, command pose; its stiffness is controller.kp)", "N s/m", 0.0, 1e4),
     ParamSpec("wall.enabled", True, "Virtual wall present (sim mode)"),
     ParamSpec("wall.position", 0.2, "Virtual wall position along +x (sim mode)", "m", -10.0, 10.0),
     ParamSpec("wall.stiffness", 1200.0, "Virtual wall stiffness (sim mode)", "N/m", 0.0, 1e6),
@@ -50,6 +56,32 @@ SLAVE_SAFETY_PARAMS: list[ParamSpec] = [
 ]
 SLAVE_PARAMS += SLAVE_SAFETY_PARAMS
 
+# The message types the robot's drivers speak (issue 14, lff_common.driver_msgs; docs/hardware.md).
+SLAVE_DRIVER_PARAMS: list[ParamSpec] = [
+    ParamSpec("robot_base_frame_id", "lff_slave_base", "Hardware mode: header.frame_id of the pose command, and the expected frame of the robot's PoseStamped position and TwistStamped twist (empty: any)", read_only=True),
+    ParamSpec("types.command", "WrenchStamped", "Hardware mode, command force: message type of /lff/slave/command_wrench: WrenchStamped (frame command_frame_id), Wrench, or Float64MultiArray (n_dof values, force x y z, torque x y z)", choices=COMMAND_TYPES, read_only=True),
+    ParamSpec("types.robot_twist", "Twist", "Hardware mode: message type of /lff/slave/robot_twist: Twist (no header: arrival time) or TwistStamped (frame robot_base_frame_id and stamp checked)", choices=TWIST_TYPES, read_only=True),
+    ParamSpec("types.robot_wrench", "WrenchStamped", "Hardware mode: message type of /lff/slave/robot_wrench: WrenchStamped (frame robot_wrench_frame_id and stamp checked) or Wrench (no header: arrival time)", choices=WRENCH_TYPES, read_only=True),
+    ParamSpec("types.robot_position", NO_POSITION, "Hardware mode: message type of /lff/slave/robot_position, the measured x_s (instead of integrating V_s): none, PoseStamped (frame robot_base_frame_id and stamp checked; needed by command pose) or Point; n_dof <= 3", choices=POSITION_TYPES, read_only=True),
+]
+SLAVE_PARAMS += SLAVE_DRIVER_PARAMS
+
+
+def check_slave_drivers(v: Mapping[str, Any]) -> None:
+    """The command option and the driver types fit together and n_dof (raises DriverTypeError)."""
+    n = int(v["n_dof"])
+    check_position_dof(str(v["types.robot_position"]), n)
+    if v["command"] == "pose":
+        if n > 3:
+            raise DriverTypeError(f"command pose commands a position (x y z): n_dof {n} > 3")
+        if float(v["controller.kp"]) <= 0.0:
+            raise DriverTypeError("command pose needs controller.kp > 0 (set it to the robot's impedance stiffness)")
+        if float(v["controller.c3"]) != 0.0:
+            raise DriverTypeError("command pose renders no force feedforward: controller.c3 must be 0")
+        if v["mode"] == "hardware" and v["types.robot_position"] != "PoseStamped":
+            raise DriverTypeError("command pose needs the robot's pose (its start pose anchors the command): "
+                                  "types.robot_position PoseStamped")
+
 
 def slave_models_from_values(v: Mapping[str, Any]) -> tuple[SlaveControllerParams, VirtualSlaveParams, VirtualWallParams]:
     return (
@@ -61,8 +93,10 @@ def slave_models_from_values(v: Mapping[str, Any]) -> tuple[SlaveControllerParam
             force_limit_N=float(v["controller.force_limit"]),
             catchup_velocity_m_s=float(v["controller.catchup_velocity"]),
             c3=float(v["controller.c3"]),
+            pose_command=v["command"] == "pose",
         ),
-        VirtualSlaveParams(mass_kg=float(v["plant.mass"]), damping_Ns_m=float(v["plant.damping"])),
+        VirtualSlaveParams(mass_kg=float(v["plant.mass"]), damping_Ns_m=float(v["plant.damping"]),
+                           impedance_damping_Ns_m=float(v["plant.impedance_damping"])),
         VirtualWallParams(
             enabled=bool(v["wall.enabled"]),
             position_m=float(v["wall.position"]),

@@ -10,6 +10,13 @@ It composes exactly the core the ROS nodes use (``MasterController``, ``SlaveCon
 Only ROS, threads and wall-clock jitter are absent, so a node-graph run of the same configuration
 should reproduce these results up to real-time jitter.
 
+A pose-command slave (``slave.command: pose``) sends its reference x_ref to a virtual slave behind a
+simulated impedance controller (``impedance_plant_step_kernel``: stiffness K_p, damping
+``plant.impedance_damping``) instead of applying F_c; the series ``e_out_s``, ``e_in_m_received`` and
+``e_out_s_actual`` give, per run, the slave port's booked output energy, the master's input energy it
+received, and the energy the coupling really put into the slave (F_c, or the impedance spring, times the
+slave's motion): the slave-side passivity the offline tests check.
+
 Two engines run the same loop. ``compiled`` (the default) builds the core objects and hands their state
 arrays to one compiled loop (:func:`_lockstep_ticks`) that calls the objects' own kernels
 (``master_step_kernel``, ``slave_step_kernel``, ``device_step_kernel``, ``delivery_time_kernel``, ...)
@@ -38,7 +45,10 @@ from lff_master.core.controller import (
 )
 from lff_master.core.device_sim import DeviceSim, Trajectory, device_sense_kernel, device_step_kernel, trajectory_desired_kernel
 from lff_master.params import device_models_from_values, master_params_from_values, trajectory_from_values
-from lff_slave.core import SlaveController, VirtualSlave, plant_step_kernel, slave_step_kernel, wall_force, wall_force_kernel
+from lff_slave.core import (
+    IMPEDANCE_SUBSTEPS, SlaveController, VirtualSlave, impedance_plant_step_kernel, plant_step_kernel, slave_step_kernel,
+    wall_force, wall_force_kernel,
+)
 from lff_slave.params import slave_models_from_values
 
 from .metrics import MetricParams, max_drawdown, perceived_port_dissipation, power_port_dissipation, summarize
@@ -51,11 +61,11 @@ FloatArray = NDArray[np.float64]
 SERIES = (
     "t", "x_d", "x_m", "x_s", "v_m", "v_s", "f_h", "f_h_true", "f_e", "f_e_received", "f_c", "f_m",
     "force_command", "alpha", "alpha_dot", "gamma", "p_obs", "e_obs_gain", "beta", "w_m", "w_s",
-    "slave_limited", "delay_forward", "delay_backward",
+    "slave_limited", "delay_forward", "delay_backward", "e_out_s", "e_in_m_received", "e_out_s_actual",
 )
 (L_T, L_X_D, L_X_M, L_X_S, L_V_M, L_V_S, L_F_H, L_F_H_TRUE, L_F_E, L_F_E_RECEIVED, L_F_C, L_F_M, L_FORCE_COMMAND,
  L_ALPHA, L_ALPHA_DOT, L_GAMMA, L_P_OBS, L_E_OBS_GAIN, L_BETA, L_W_M, L_W_S, L_SLAVE_LIMITED, L_DELAY_FORWARD,
- L_DELAY_BACKWARD) = range(len(SERIES))
+ L_DELAY_BACKWARD, L_E_OUT_S, L_E_IN_M_RECEIVED, L_E_OUT_S_ACTUAL) = range(len(SERIES))
 ENGINES = ("compiled", "objects")
 
 
@@ -142,6 +152,7 @@ def _run_objects(sim: _Loop, steps: int, progress: Callable[[float], None] | Non
     back_seq, f_c_rx, f_e_rx, e_s_rx, x_s_rx, v_s_rx, back_delay = -1, zero, zero, zero, zero, zero, 0.0
     fwd_seq, x_cmd, v_cmd, f_h_cmd, fwd_delay = -1, zero, zero, zero, 0.0
     progress_every = max(1, steps // 20)
+    actual = np.zeros(2)  # energy the coupling put into / took out of the slave (axis 0)
 
     for k in range(steps):
         t = k * dt
@@ -189,9 +200,18 @@ def _run_objects(sim: _Loop, steps: int, progress: Callable[[float], None] | Non
         row["slave_limited"][k] = float(ss.limited[0])
         row["delay_forward"][k] = fwd_delay
         row["delay_backward"][k] = back_delay
+        row["e_out_s"][k] = slave.energy.e_out[0]
+        row["e_in_m_received"][k] = slave.energy.e_in_remote[0]
 
         device.step(x_d, dx_d, ms.force_command, dt)
-        plant.step(plant_p, ss.f_c, f_e_meas, dt)
+        if sparams.pose_command:
+            plant.step_impedance(plant_p, wall_p, ss.x_ref, sparams.kp_N_m, plant_p.impedance_damping_Ns_m, dt, actual)
+        else:
+            x0 = float(plant.x[0])
+            plant.step(plant_p, ss.f_c, f_e_meas, dt)
+            w = float(ss.f_c[0]) * (float(plant.x[0]) - x0)
+            actual[0 if w > 0.0 else 1] += abs(w)
+        row["e_out_s_actual"][k] = actual[0]
         if progress is not None and k % progress_every == 0:
             progress(k / steps)
     return log
@@ -207,10 +227,11 @@ def _run_compiled(sim: _Loop, steps: int, progress: Callable[[float], None] | No
     dev, op, sensor = device.device, device.operator, device.sensor
     device_p = np.array([dev.mass_kg, dev.damping_Ns_m, dev.coulomb_N, dev.coulomb_v_smooth_m_s,
                          op.hand_mass_kg, op.kp_N_m, op.kd_Ns_m, sensor.bias_N, sensor.noise_std_N], dtype=np.float64)
-    slave_p = np.array([sparams.kp_N_m, sparams.kd_Ns_m, float(sparams.tdpa), sparams.e0_J, sparams.force_limit_N,
+    slave_p = np.array([sparams.kp_N_m, sparams.kd_applied, float(sparams.tdpa), sparams.e0_J, sparams.force_limit_N,
                         sparams.catchup_velocity_m_s, sparams.max_channel_power_W, plant_p.mass_kg,
                         plant_p.damping_Ns_m, wall_p.position_m, wall_p.stiffness_N_m, wall_p.damping_Ns_m,
-                        float(wall_p.enabled), sparams.c3], dtype=np.float64)
+                        float(wall_p.enabled), sparams.c3, float(sparams.pose_command),
+                        plant_p.impedance_damping_Ns_m], dtype=np.float64)
     lines = []
     for line, rows in ((fwd, 4), (bwd, 5)):
         m = line.model
@@ -223,6 +244,7 @@ def _run_compiled(sim: _Loop, steps: int, progress: Callable[[float], None] | No
     # side) and x_cmd, v_cmd, f_h (slave side); hold: newest seq and delay per direction
     rx = np.zeros((8, n))
     hold = np.array([-1.0, 0.0, -1.0, 0.0])
+    actual = np.zeros(2)
     m_out = np.empty((N_MASTER_OUT, n))
     chunk = steps if progress is None else max(1, steps // 20)
     for k0 in range(0, steps, chunk):
@@ -231,7 +253,7 @@ def _run_compiled(sim: _Loop, steps: int, progress: Callable[[float], None] | No
             traj.segment_table, float(traj.start_rest_s), float(traj.offset_m), device_p, device._rng, device.x,
             device.v, device.f_h_true, slave_p, slave.x_app, slave.x_cmd_prev, slave.has_prev, slave.energy.e_in,
             slave.energy.e_out, slave.energy.e_in_remote, slave.energy.t_accepted_s, plant.x, plant.v,
-            *lines[0], *lines[1], rx, hold, log,
+            *lines[0], *lines[1], rx, hold, actual, log,
         )
         if progress is not None:
             progress(k0 / steps)
@@ -271,7 +293,7 @@ def _lockstep_ticks(
     f_heap_t: FloatArray, f_heap_seq: Any, f_size: Any, f_payload: FloatArray, f_t_deliver: FloatArray,
     b_p: FloatArray, b_prof_t: FloatArray, b_prof_d: FloatArray, b_rng: np.random.Generator, b_last: FloatArray,
     b_heap_t: FloatArray, b_heap_seq: Any, b_size: Any, b_payload: FloatArray, b_t_deliver: FloatArray,
-    rx: FloatArray, hold: FloatArray, log: FloatArray,
+    rx: FloatArray, hold: FloatArray, actual: FloatArray, log: FloatArray,
 ) -> None:
     """Ticks ``k0 .. k1 - 1`` of the lockstep loop (module docstring), state in place."""
     n = dev_x.shape[0]
@@ -292,7 +314,7 @@ def _lockstep_ticks(
                 for j in range(5):
                     rx[j, :] = b_payload[seq, j]
         master_step_kernel(mp, m_state, m_flags, f_meas, True, v_meas, rx[0], True, rx[1], True, rx[2], True,
-                           rx[3], True, rx[4], True, 1.0, 1.0, 1.0, 0.0, k == 0, t, dt, m_out)
+                           rx[3], True, rx[4], True, v_meas, False, 1.0, 1.0, 1.0, 0.0, k == 0, t, dt, m_out)
         _send(f_p, f_prof_t, f_prof_d, f_rng, f_last, f_heap_t, f_heap_seq, f_size, f_payload, f_t_deliver, k, t,
               m_out[O_X_M], m_out[O_V_M], m_out[O_E_IN], m_out[O_F_H], m_out[O_F_H])
         # master -> slave: the newest (x_m, v_m) delivered by now; every newer packet's E_in^M is taken
@@ -336,9 +358,22 @@ def _lockstep_ticks(
         log[L_SLAVE_LIMITED, k] = limited[0]
         log[L_DELAY_FORWARD, k] = hold[3]
         log[L_DELAY_BACKWARD, k] = hold[1]
+        log[L_E_OUT_S, k] = s_e_out[0]
+        log[L_E_IN_M_RECEIVED, k] = s_e_in_remote[0]
         device_step_kernel(dev_x, dev_v, dev_f_h, x_d, dx_d, m_out[O_FORCE_COMMAND], dt, dp[0], dp[1], dp[2], dp[3],
                            dp[4], dp[5], dp[6])
-        plant_step_kernel(p_x, p_v, f_c, f_e_meas, sp[7], sp[8], dt)
+        if sp[14] != 0.0:  # pose-command slave: the reference into the simulated impedance controller
+            impedance_plant_step_kernel(p_x, p_v, x_ref, sp[7], sp[8], sp[0], sp[15], sp[9], sp[10], sp[11],
+                                        sp[12] != 0.0, dt, IMPEDANCE_SUBSTEPS, actual)
+        else:
+            x0 = p_x[0]
+            plant_step_kernel(p_x, p_v, f_c, f_e_meas, sp[7], sp[8], dt)
+            w = f_c[0] * (p_x[0] - x0)
+            if w > 0.0:
+                actual[0] += w
+            else:
+                actual[1] -= w
+        log[L_E_OUT_S_ACTUAL, k] = actual[0]
 
 
 def compute_run_metrics(result: SimResult, params: MetricParams = MetricParams()) -> dict[str, Any]:

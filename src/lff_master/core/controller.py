@@ -16,6 +16,13 @@ loop calls directly on the same controller's state. A real-time tick that comes 
 timer periods passes ``elapsed_ticks`` > 1: every integral of the step (x_m, the energies, the filter, the
 rate limits) then spans the time that really passed, so x_m, sent to the slave as x_cmd, does not drift
 from the device's true position when the loop misses ticks (lockstep always passes 1).
+
+Measured device position (issue 14): when the device driver publishes its position, each tick with a new
+sample sets x_m to it (minus a constant offset taken at the first sample so that x_m continues from where
+the integration had it, normally 0 at start) instead of integrating V_m: ticks that come late or not at
+all then leave no drift. Ticks without a new sample integrate V_m from the last measured value (the
+fallback, and what a driver without a position gets); after a silence the next sample brings x_m back to
+the device's true position at once (the slave's applied reference turns that step into a ramp).
 """
 
 from __future__ import annotations
@@ -77,14 +84,15 @@ def _factor(x: object, upper: float = 1.0) -> float:
 ARCHITECTURES: tuple[str, ...] = ("p_fc", "four_channel")
 # Rows of the controller's state matrix (n_dof columns); the sub-objects' arrays are views of these rows
 (S_FT_BIAS, S_FT_FILTERED, S_FT_OUTPUT, S_GAMMA, S_DEBT, S_E_OBS, S_E_IN, S_E_OUT, S_E_IN_REMOTE, S_X_M,
- S_ALPHA, S_U_PREV, S_F_C_HELD, S_F_E_HELD, S_X_S_HELD, S_V_S_HELD, N_MASTER_STATE) = range(17)
-# Scalar state: [0] the F/T low-pass is primed, [1] receiver time of the last accepted slave energy [s]
-F_FT_PRIMED, F_T_ACCEPTED, N_MASTER_FLAGS = range(3)
+ S_ALPHA, S_U_PREV, S_F_C_HELD, S_F_E_HELD, S_X_S_HELD, S_V_S_HELD, S_X_OFFSET, N_MASTER_STATE) = range(18)
+# Scalar state: [0] the F/T low-pass is primed, [1] receiver time of the last accepted slave energy [s],
+# [2] the measured position's offset is taken
+F_FT_PRIMED, F_T_ACCEPTED, F_X_ALIGNED, N_MASTER_FLAGS = range(4)
 # Rows of the kernel's output matrix (MasterStep fields)
 (O_FORCE_COMMAND, O_F_H, O_ALPHA, O_ALPHA_DOT, O_DALPHA_DFE, O_GAMMA, O_P_OBS, O_E_OBS_GAIN, O_GAIN_DEBT,
  O_BETA, O_W_M, O_F_M, O_X_M, O_V_M, O_E_IN, O_E_OUT, O_PC_ACTIVE, N_MASTER_OUT) = range(18)
 # bits of master_step_kernel's result
-R_F_H_ACCEPTED, R_ENERGY_REJECTED = 1, 2
+R_F_H_ACCEPTED, R_ENERGY_REJECTED, R_X_MEASURED = 1, 2, 4
 
 
 class MasterParamError(ValueError):
@@ -174,7 +182,9 @@ class MasterInputs:
     ``alpha_scale`` scales the gain target (0 in the safe fallback: no local force feedback; the rate
     limit turns it into a ramp) and ``extra_damping_Ns_m`` adds a passive damping (fallback).
     ``x_s_received`` / ``v_s_received``: the delayed slave position [m] and velocity [m/s] of the
-    four-channel architecture (None: nothing new, the last good ones are held; p_fc ignores them)."""
+    four-channel architecture (None: nothing new, the last good ones are held; p_fc ignores them).
+    ``x_m_measured``: a new measured device position sample [m] (None: none this tick, x_m integrates V_m;
+    see the module docstring)."""
 
     f_h_raw: FloatArray | None
     v_m: FloatArray
@@ -187,6 +197,7 @@ class MasterInputs:
     extra_damping_Ns_m: float = 0.0
     x_s_received: FloatArray | None = None
     v_s_received: FloatArray | None = None
+    x_m_measured: FloatArray | None = None
 
 
 @dataclass(frozen=True)
@@ -209,6 +220,7 @@ class MasterStep:
     e_in: FloatArray
     e_out: FloatArray
     pc_active: NDArray[np.bool_]
+    x_measured: bool = False  # x_m is this tick's measured position (else integrated from V_m)
 
 
 @kernel
@@ -216,7 +228,7 @@ def master_step_kernel(
     p: FloatArray, st: FloatArray, flags: FloatArray,
     f_h_raw: FloatArray, has_f_h: bool, v_in: FloatArray, f_c_rx: FloatArray, has_f_c: bool,
     f_e_rx: FloatArray, has_f_e: bool, e_rx: FloatArray, has_e: bool,
-    x_s_rx: FloatArray, has_x_s: bool, v_s_rx: FloatArray, has_v_s: bool,
+    x_s_rx: FloatArray, has_x_s: bool, v_s_rx: FloatArray, has_v_s: bool, x_meas: FloatArray, has_x_meas: bool,
     fade: float, slave_fade: float, alpha_scale: float, extra_damping_Ns_m: float,
     first: bool, now_s: float, dt: float, out: FloatArray,
 ) -> int:
@@ -226,7 +238,9 @@ def master_step_kernel(
 
     Inputs: ``f_h_raw`` the newest handle sample (``has_f_h`` False: none, hold the output), ``v_in`` V_m
     [m/s] (zeros when not finite/absurd), the received F_c, F_e [N], x_s [m], V_s [m/s] (``has_*`` False or
-    not finite: hold the last good one) and the slave's E_in [J] (``has_e``: a sample to check and take), the supervisor's
+    not finite: hold the last good one) and the slave's E_in [J] (``has_e``: a sample to check and take),
+    ``x_meas`` a new measured device position [m] (``has_x_meas`` False, not finite or absurd: integrate
+    V_m instead; the first one taken fixes the offset ``S_X_OFFSET`` so x_m continues), the supervisor's
     factors (already clipped to their ranges), ``first`` (no previous alpha), ``now_s`` the controller's
     clock for the energy power bound [s], ``dt`` the time this tick spans [s].
     """
@@ -295,6 +309,13 @@ def master_step_kernel(
     du_max = p[P_FORCE_RATE] * dt
     limit = p[P_FORCE_LIMIT]
     u_prev = st[S_U_PREV]
+    measured = has_x_meas and within_bound(x_meas, _ABSURD)
+    if measured:
+        result |= R_X_MEASURED
+        if flags[F_X_ALIGNED] == 0.0:  # the first sample: x_m continues from the integrated value
+            for i in range(n):
+                st[S_X_OFFSET, i] = x_meas[i] - (st[S_X_M, i] + v[i] * dt)
+            flags[F_X_ALIGNED] = 1.0
     for i in range(n):
         g = st[S_GAMMA, i]
         u = alpha[i] * f_h[i] - f_m[i] - (g + extra_damping_Ns_m if extra_damping_Ns_m != 0.0 else g) * v[i]
@@ -303,7 +324,10 @@ def master_step_kernel(
         u = min(max(u, u_prev[i] - du_max), u_prev[i] + du_max)
         u = min(max(u, -limit), limit)
         u_prev[i] = u
-        st[S_X_M, i] += v[i] * dt
+        if measured:
+            st[S_X_M, i] = x_meas[i] - st[S_X_OFFSET, i]
+        else:
+            st[S_X_M, i] += v[i] * dt
         out[O_FORCE_COMMAND, i] = u
         out[O_F_H, i] = f_h[i]
         out[O_GAMMA, i] = g
@@ -394,10 +418,11 @@ class MasterController:
         e_rx, has_e = _input(inputs.e_in_slave_received, n)
         x_s_rx, has_x_s = _input(inputs.x_s_received, n) if inputs.x_s_received is not None else (v_in, False)
         v_s_rx, has_v_s = _input(inputs.v_s_received, n) if inputs.v_s_received is not None else (v_in, False)
+        x_meas, has_x_meas = _input(inputs.x_m_measured, n) if inputs.x_m_measured is not None else (v_in, False)
         out = np.empty((N_MASTER_OUT, n))
         result = master_step_kernel(
             params.packed, self.state, self.flags, f_h_raw, has_f_h, v_in, f_c_rx, has_f_c, f_e_rx, has_f_e,
-            e_rx, has_e, x_s_rx, has_x_s, v_s_rx, has_v_s, _factor(inputs.fade), _factor(inputs.slave_fade), _factor(inputs.alpha_scale),
+            e_rx, has_e, x_s_rx, has_x_s, v_s_rx, has_v_s, x_meas, has_x_meas, _factor(inputs.fade), _factor(inputs.slave_fade), _factor(inputs.alpha_scale),
             _factor(inputs.extra_damping_Ns_m, _MAX_EXTRA_DAMPING_NS_M), self.ticks == 0, self.time_s, float(dt), out,
         )
         accepted = bool(result & R_F_H_ACCEPTED)
@@ -426,6 +451,7 @@ class MasterController:
             e_in=out[O_E_IN],
             e_out=out[O_E_OUT],
             pc_active=out[O_PC_ACTIVE] > 0.0,
+            x_measured=bool(result & R_X_MEASURED),
         )
 
 
@@ -437,4 +463,6 @@ def warm_up(n_dof: int) -> None:
     zero = np.zeros(n_dof)
     ctl.step(MasterParams(), MasterInputs(zero.copy(), zero.copy(), zero.copy(), zero.copy(), zero.copy()))
     ctl.step(MasterParams(), MasterInputs(None, zero.copy(), zero.copy(), zero.copy(), zero.copy(), fade=0.5))
+    ctl.step(MasterParams(), MasterInputs(None, zero.copy(), zero.copy(), zero.copy(), zero.copy(),
+                                          x_m_measured=zero.copy()))
     ctl.channel.plausible(zero.copy(), 0.001, 1e4)
