@@ -58,6 +58,12 @@ master_controller:
       slave_max_age_s: 1.0                   # Slave samples stamped older (or newer) than this are rejected (0 = off) [s]; 0..10
       max_velocity: 5.0                      # Device twist samples beyond this magnitude are rejected [m/s]; 0.001..100
       max_slave_force: 1000.0                # Slave F_e / F_c samples beyond this magnitude are rejected [N]; 0.001..100000
+      max_position: 10.0                     # Device position samples beyond this magnitude are rejected [m]; 0.001..1000
+    types:                                   # the message types of the device's drivers (docs/hardware.md); read-only
+      ft_wrench: WrenchStamped               # /lff/master/ft_wrench: WrenchStamped (frame ft_frame_id, stamp checked) | Wrench (no header: arrival time)
+      device_twist: Twist                    # /lff/master/device_twist: Twist (arrival time) | TwistStamped (frame command_frame_id, stamp checked)
+      force_command: WrenchStamped           # /lff/master/force_command: WrenchStamped (frame command_frame_id) | Wrench | Float64MultiArray (n_dof values: force x y z, torque x y z)
+      device_position: none                  # /lff/master/device_position, the measured x_m: none (integrate V_m) | PoseStamped (frame command_frame_id) | Point; n_dof <= 3
 
 # master_device_sim (lff_master, sim mode only): haptic device (eq. 6), scripted operator, handle F/T
 # sensor. Service ~/start (std_srvs/Trigger) when trajectory.autostart is false.
@@ -97,6 +103,8 @@ slave:
     n_dof: 1                                 # Degrees of freedom handled; 1..6; read-only
     rate_hz: 1000.0                          # Control tick rate [Hz]; 100..5000; read-only
     mode: sim                                # sim: integrate the virtual slave and wall; hardware: command a robot driver; one of sim | hardware; read-only
+    command: force                           # force: F_c on /lff/slave/command_wrench | pose: x_ref = x_s + F_c/K_p as PoseStamped in robot_base_frame_id on /lff/slave/command_pose (robot impedance stiffness = controller.kp); read-only
+    robot_base_frame_id: lff_slave_base      # Hardware mode: frame of the pose command, expected frame of the robot's PoseStamped position and TwistStamped twist (empty: any); read-only
     frame_id: lff_slave                      # header.frame_id of the data sent to the master and of SlaveState; read-only
     command_frame_id: lff_slave_tool         # Hardware mode: header.frame_id of the coupling force command to the robot driver; read-only
     robot_wrench_frame_id: lff_slave_ft      # Hardware mode: expected header.frame_id of the robot's measured wrench F_e (empty: any); read-only
@@ -111,6 +119,7 @@ slave:
     plant:
       mass: 2.0                              # Virtual slave mass (sim mode) [kg]; 0.001..1000
       damping: 0.0                           # Virtual slave viscous damping (sim mode) [N s/m]; 0..1000
+      impedance_damping: 40.0                # Damping D_r of the simulated robot's impedance controller (sim mode, command pose) [N s/m]; 0..10000
     wall:
       enabled: true                          # Virtual wall present (sim mode)
       position: 0.2                          # Virtual wall position along +x (sim mode) [m]; -10..10
@@ -127,7 +136,12 @@ slave:
       reengage_time_s: 0.5                   # Duration of the ramp back (0 -> 1) when data is back or after a reset [s]; 0..10
       max_velocity: 5.0                      # Twist samples (master or robot) beyond this magnitude are rejected [m/s]; 0.001..100
       max_force: 1000.0                      # Wrench samples (master F_h, robot F_e) beyond this magnitude are rejected [N]; 0.001..100000
-      max_position: 10.0                     # Master position samples x_cmd beyond this magnitude are rejected [m]; 0.001..1000
+      max_position: 10.0                     # Master position samples x_cmd (and robot position samples, hardware mode) beyond this magnitude are rejected [m]; 0.001..1000
+    types:                                   # the message types of the robot's drivers (hardware mode, docs/hardware.md); read-only
+      command: WrenchStamped                 # /lff/slave/command_wrench (command force): WrenchStamped (frame command_frame_id) | Wrench | Float64MultiArray (n_dof values)
+      robot_twist: Twist                     # /lff/slave/robot_twist: Twist (arrival time) | TwistStamped (frame robot_base_frame_id, stamp checked)
+      robot_wrench: WrenchStamped            # /lff/slave/robot_wrench: WrenchStamped (frame robot_wrench_frame_id, stamp checked) | Wrench (arrival time)
+      robot_position: none                   # /lff/slave/robot_position, the measured x_s: none (integrate V_s) | PoseStamped (frame robot_base_frame_id; needed by command pose) | Point; n_dof <= 3
 
 # channel (lff_channel): delay-injecting relay, defaults of src/lff_channel/params.py (see docs/channel.md
 # and config/channel.yaml). *.types omitted: the types are discovered from the graph.

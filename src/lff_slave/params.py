@@ -52,7 +52,7 @@ SLAVE_SAFETY_PARAMS: list[ParamSpec] = [
     ParamSpec("safety.reengage_time_s", 0.5, "Duration of the ramp back (0 -> 1) when data is back or after a reset", "s", 0.0, 10.0),
     ParamSpec("safety.max_velocity", 5.0, "Twist samples (master or robot) beyond this magnitude are rejected", "m/s", 1e-3, 100.0),
     ParamSpec("safety.max_force", 1000.0, "Wrench samples (master F_h, robot F_e) beyond this magnitude are rejected", "N", 1e-3, 1e5),
-    ParamSpec("safety.max_position", 10.0, "Master position samples x_cmd beyond this magnitude are rejected", "m", 1e-3, 1e3),
+    ParamSpec("safety.max_position", 10.0, "Master position samples x_cmd (and robot position samples, hardware mode) beyond this magnitude are rejected", "m", 1e-3, 1e3),
 ]
 SLAVE_PARAMS += SLAVE_SAFETY_PARAMS
 

@@ -8,11 +8,19 @@ slave port energy back, then move the slave:
 
 - ``mode: sim``: F_e = the virtual wall's force at the virtual slave's state; the virtual slave is
   integrated over the tick with F_c.
-- ``mode: hardware``: F_c goes to the robot driver on ``/lff/slave/command_wrench`` (WrenchStamped, frame
-  ``command_frame_id``); V_s comes from ``/lff/slave/robot_twist`` (Twist) and F_e from
-  ``/lff/slave/robot_wrench`` (WrenchStamped, expected frame ``robot_wrench_frame_id``); x_s is integrated
-  from V_s. The command stays at zero (state ``waiting``) until both robot inputs have arrived, validated,
-  in the expected frame.
+- ``mode: hardware``: F_c goes to the robot driver on ``/lff/slave/command_wrench`` (``types.command``:
+  WrenchStamped in ``command_frame_id``, Wrench or Float64MultiArray); V_s comes from
+  ``/lff/slave/robot_twist`` (``types.robot_twist``: Twist, or TwistStamped in ``robot_base_frame_id``) and
+  F_e from ``/lff/slave/robot_wrench`` (``types.robot_wrench``: WrenchStamped in ``robot_wrench_frame_id``,
+  or Wrench); x_s is the robot's measured position from ``/lff/slave/robot_position``
+  (``types.robot_position`` PoseStamped or Point, minus its value at the first sample) or, without one, is
+  integrated from V_s (also between position samples). The command stays at zero (state ``waiting``) until
+  the robot inputs have arrived, validated, in the expected frame.
+- ``command: pose`` (a robot behind its own impedance controller): instead of F_c the slave publishes the
+  reference x_ref = x_s + F_c / K_p (K_d and C3 unused: :mod:`lff_slave.core`) on ``/lff/slave/command_pose``
+  as PoseStamped in ``robot_base_frame_id``: the robot's first measured pose plus x_ref, in its first
+  orientation. A fade (watchdog, e-stop) brings the reference to the measured pose (zero spring force).
+  In sim mode the virtual slave is driven through a simulated impedance controller.
 
 Safety (:mod:`lff_common.safety`): every sample validated on arrival; master data silent beyond
 ``safety.master_timeout_s`` -> v_cmd fades to 0 and x_cmd is held (the slave holds its position);
@@ -32,7 +40,11 @@ from geometry_msgs.msg import Twist, WrenchStamped
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.node import Node
 
-from lff_common.msg_convert import PortEnergyPacker, SlaveStatePacker, TwistPacker, WrenchStampedPacker, parse_twist, parse_wrench_stamped
+from lff_common.driver_msgs import NO_POSITION, PoseStampedEncoder, command_encoder, decode_pose_stamped_full
+from lff_common.msg_convert import (
+    PortEnergyPacker, SlaveStatePacker, TwistPacker, WrenchStampedPacker, driver_input_parser, message_class, parse_twist,
+    parse_wrench_stamped,
+)
 from lff_common.node_support import ControlNode, EstopInterface, energy_callback, raw_publish, run_node, sample_callback
 from lff_common.qos import CONTROL_PUB_QOS, CONTROL_SUB_QOS, DIAGNOSTICS_QOS
 from lff_common.ros_params import ParamSnapshot, Snapshot
@@ -41,7 +53,7 @@ from lff_common.safety import InputValidator, SafetyParams, SafetySupervisor, Se
 
 from .core import SlaveController, SlaveControllerParams, VirtualSlave, VirtualSlaveParams, VirtualWallParams, wall_force
 from .core import warm_up as warm_up_kernels
-from .params import SLAVE_PARAMS, slave_models_from_values, slave_safety_from_values
+from .params import SLAVE_PARAMS, check_slave_drivers, slave_models_from_values, slave_safety_from_values
 
 __all__ = ["SlaveNode", "SlaveConfig", "build_slave_config", "TRACE_FIELDS", "main"]
 
@@ -55,6 +67,8 @@ TOPICS = {
     "to_master_energy": "/lff/slave/to_master/energy",
     "state": "/lff/slave/state",
     "robot_command": "/lff/slave/command_wrench",
+    "robot_command_pose": "/lff/slave/command_pose",
+    "robot_position": "/lff/slave/robot_position",
     "robot_twist": "/lff/slave/robot_twist",
     "robot_wrench": "/lff/slave/robot_wrench",
 }
@@ -73,6 +87,7 @@ class SlaveConfig:
 
 def build_slave_config(v: Mapping[str, Any]) -> SlaveConfig:
     """The node's snapshot; raises ValueError (with the reason) on inconsistent values."""
+    check_slave_drivers(v)
     ctrl, plant, wall = slave_models_from_values(v)
     if ctrl.force_limit_N > float(v["safety.max_force"]):
         raise ValueError(
@@ -95,6 +110,9 @@ class SlaveNode(ControlNode, Node):
         n = self.n_dof
         self.mode = str(v["mode"])
         self.hardware = self.mode == "hardware"
+        self.pose_command = str(v["command"]) == "pose"
+        self.types = {k: str(v[f"types.{k}"]) for k in ("command", "robot_twist", "robot_wrench", "robot_position")}
+        self._has_position = self.hardware and self.types["robot_position"] != NO_POSITION
         self.controller = SlaveController(n)
         self.plant = VirtualSlave(n)
         warm_up_kernels(n)  # compiled (or loaded from the cache) here, not in the first control tick
@@ -107,9 +125,13 @@ class SlaveNode(ControlNode, Node):
             "master_wrench": InputValidator("master handle force F_h", n),
             "robot_twist": InputValidator("robot twist", n),
             "robot_wrench": InputValidator("robot wrench F_e", n),
+            # pose command: the whole pose, x y z and the orientation quaternion x y z w
+            "robot_position": InputValidator("robot position", 7 if self.pose_command else n),
         }
         self._configure_validators(v)
         local = HARDWARE_INPUTS if self.hardware else ()
+        if self.hardware and self.pose_command:
+            local = (*local, "robot_position")  # the command is anchored at the robot's measured pose
         self.supervisor = SafetySupervisor(local, REMOTE_INPUTS, cfg.safety, remote_label="master data")
         self._state_out = self.supervisor.update(time.monotonic(), cfg.safety)
         self._out_of_order = 0
@@ -123,7 +145,14 @@ class SlaveNode(ControlNode, Node):
         self._e_seq = SeqWindow(self.rate_hz)
         self._robot_v = zero.copy()
         self._robot_f = zero.copy()
-        self._x_hw = zero.copy()  # hardware: x_s integrated from the robot twist
+        self._x_hw = zero.copy()  # hardware: x_s, measured (robot position) or integrated from the robot twist
+        self._robot_p: np.ndarray = np.zeros(7 if self.pose_command else n)  # newest robot position sample
+        self._robot_p_used: np.ndarray | None = self._robot_p
+        self._p_offset: np.ndarray | None = None  # robot position - x_s, fixed at the first sample
+        self._anchor = np.zeros(3)                # the robot's first position x y z (pose command)
+        self._quat0 = (0.0, 0.0, 0.0, 1.0)       # and its first orientation
+        self._x_measured_ticks = 0
+        self._impedance_energy = np.zeros(2)      # sim, pose command: the simulated spring's energy in / out
         self._ticks = 0
         self._last: tuple[np.ndarray, ...] | None = None
         self._t_tick = 0.0
@@ -148,8 +177,16 @@ class SlaveNode(ControlNode, Node):
         self._on_master_wrench = sample_callback(self, "master_wrench", "_f_h_cmd", parse_wrench_stamped, feed=False)
         self._on_master_energy = energy_callback(self, "master_energy", self._e_seq, self._energy_plausible,
                                                  self._accept_energy, position_key="master_position")
-        self._on_robot_twist = sample_callback(self, "robot_twist", "_robot_v", parse_twist, stamped=False)
-        self._on_robot_wrench = sample_callback(self, "robot_wrench", "_robot_f", parse_wrench_stamped)
+        # the robot's driver inputs in their declared types (no header: no frame check, arrival time)
+        self._on_robot_twist = sample_callback(self, "robot_twist", "_robot_v",
+                                               driver_input_parser(self.types["robot_twist"]))
+        self._on_robot_wrench = sample_callback(self, "robot_wrench", "_robot_f",
+                                                driver_input_parser(self.types["robot_wrench"]))
+        if self._has_position:
+            parse = _full_pose if self.pose_command else driver_input_parser(self.types["robot_position"])
+            # (watchdog only when required: the pose command; else x_s integrates V_s without new samples)
+            self._on_robot_position = sample_callback(self, "robot_position", "_robot_p", parse,
+                                                      feed=self.pose_command)
         self.create_subscription(Twist, TOPICS["master_twist"], self._on_master_twist, CONTROL_SUB_QOS, raw=True)
         self._master_wrench_sub = None
         self._subscribe_master_wrench(cfg.controller.c3)
@@ -157,15 +194,29 @@ class SlaveNode(ControlNode, Node):
                                  raw=True)
         self._pub_command = None
         if self.hardware:
-            self._pub_command = self.create_publisher(WrenchStamped, TOPICS["robot_command"], CONTROL_PUB_QOS)
-            self._pack_command = WrenchStampedPacker(str(v["command_frame_id"]))
-            self.create_subscription(Twist, TOPICS["robot_twist"], self._on_robot_twist, CONTROL_SUB_QOS, raw=True)
-            self.create_subscription(WrenchStamped, TOPICS["robot_wrench"], self._on_robot_wrench, CONTROL_SUB_QOS,
-                                     raw=True)
+            if self.pose_command:
+                self._pub_command = self.create_publisher(message_class("PoseStamped"), TOPICS["robot_command_pose"],
+                                                          CONTROL_PUB_QOS)
+                self._pack_pose = PoseStampedEncoder(str(v["robot_base_frame_id"]))
+            else:
+                self._pub_command = self.create_publisher(message_class(self.types["command"]), TOPICS["robot_command"],
+                                                          CONTROL_PUB_QOS)
+                self._pack_command = command_encoder(self.types["command"], str(v["command_frame_id"]), n)
+            self._send_command = raw_publish(self._pub_command)
+            self.create_subscription(message_class(self.types["robot_twist"]), TOPICS["robot_twist"],
+                                     self._on_robot_twist, CONTROL_SUB_QOS, raw=True)
+            self.create_subscription(message_class(self.types["robot_wrench"]), TOPICS["robot_wrench"],
+                                     self._on_robot_wrench, CONTROL_SUB_QOS, raw=True)
+            if self._has_position:
+                self.create_subscription(message_class(self.types["robot_position"]), TOPICS["robot_position"],
+                                         self._on_robot_position, CONTROL_SUB_QOS, raw=True)
         self.estop = EstopInterface(self, self.supervisor)
         self._timer = self._steady_timer(self._tick)
-        hw = (f"; robot command on {self.resolve_topic_name(TOPICS['robot_command'])}, expecting the robot wrench "
-              f"in frame {v['robot_wrench_frame_id']!r}") if self.hardware else (
+        cmd_topic = TOPICS["robot_command_pose" if self.pose_command else "robot_command"]
+        hw = (f"; robot {'pose' if self.pose_command else 'force'} command on {self.resolve_topic_name(cmd_topic)} "
+              f"({'PoseStamped' if self.pose_command else self.types['command']}), expecting the robot wrench "
+              f"({self.types['robot_wrench']}) in frame {v['robot_wrench_frame_id']!r}, twist {self.types['robot_twist']}, "
+              f"position {self.types['robot_position']}") if self.hardware else (
             f"; virtual slave {cfg.plant.mass_kg:g} kg, wall {cfg.wall.stiffness_N_m:g} N/m at {cfg.wall.position_m:g} m")
         self.get_logger().info(
             f"slave ({self.mode}): {n} DoF at {self.rate_hz:g} Hz, K_p {cfg.controller.kp_N_m:g} N/m, "
@@ -180,9 +231,13 @@ class SlaveNode(ControlNode, Node):
         self._val["master_energy"].configure(max_age_s=age, frame_id=mframe)
         self._val["master_position"].configure(limit=float(v["safety.max_position"]))
         self._val["master_wrench"].configure(limit=fmax, max_age_s=age, frame_id=mframe)
-        self._val["robot_twist"].configure(limit=vmax)
-        self._val["robot_wrench"].configure(limit=fmax, max_age_s=float(v["safety.max_age_s"]),
+        base, robot_age = str(v["robot_base_frame_id"]), float(v["safety.max_age_s"])
+        # (frame and age act only where the declared type has a header)
+        self._val["robot_twist"].configure(limit=vmax, max_age_s=robot_age, frame_id=base)
+        self._val["robot_wrench"].configure(limit=fmax, max_age_s=robot_age,
                                             frame_id=str(v["robot_wrench_frame_id"]))
+        self._val["robot_position"].configure(limit=float(v["safety.max_position"]), max_age_s=robot_age,
+                                              frame_id=base)
 
     def _on_params_changed(self, old: Snapshot[SlaveConfig], new: Snapshot[SlaveConfig], changed: list[str]) -> None:
         self._configure_validators(new.values)
@@ -228,7 +283,19 @@ class SlaveNode(ControlNode, Node):
         if self.hardware:
             robot_ok = not self.supervisor.watchdog("robot_twist").expired(now, cfg.safety.input_timeout_s)
             v_s = self._robot_v if robot_ok else self._zero
-            self._x_hw = self._x_hw + v_s * dt
+            p = self._robot_p
+            if p is not self._robot_p_used:  # a new measured position: x_s is it (offset at the first)
+                self._robot_p_used = p
+                n = self.n_dof
+                if self._p_offset is None:
+                    self._p_offset = p[:n] - (self._x_hw + v_s * dt)
+                    if self.pose_command:
+                        self._anchor = p[:3].copy()
+                        self._quat0 = tuple(float(q) for q in p[3:7])
+                self._x_hw = p[:n] - self._p_offset
+                self._x_measured_ticks += 1
+            else:
+                self._x_hw = self._x_hw + v_s * dt
             x_s, f_e = self._x_hw, self._robot_f
         else:
             # copies: the plant's arrays are updated in place by plant.step below, and these are kept in _last
@@ -251,7 +318,11 @@ class SlaveNode(ControlNode, Node):
             self._trace.record(self._t_tick, x_cmd[0], v_cmd[0], x_s[0], v_s[0], f_e[0], f_c[0], ss.w_s[0],
                                float(ss.limited[0]), out.fade)
         self._last = (x_cmd, x_s, v_s, f_e, f_c)
-        if not self.hardware:
+        if not self.hardware and self.pose_command:  # the simulated robot's impedance controller tracks x_ref
+            for _ in range(elapsed):
+                self.plant.step_impedance(cfg.plant, cfg.wall, ss.x_ref, cfg.controller.kp_N_m,
+                                          cfg.plant.impedance_damping_Ns_m, self.dt, self._impedance_energy)
+        elif not self.hardware:
             self.plant.step(cfg.plant, f_c, f_e, self.dt)
             for _ in range(elapsed - 1):  # the periods the timer skipped: the plant runs in real time
                 self.plant.step(cfg.plant, f_c, wall_force(cfg.wall, self.plant.x, self.plant.v), self.dt)
@@ -263,7 +334,14 @@ class SlaveNode(ControlNode, Node):
         self._t_tick = ns * 1e-9
         sec, nsec = divmod(ns, 1_000_000_000)
         if self._pub_command is not None:
-            self._pub_command.publish(self._pack_command.pack(sec, nsec, f_c))
+            if not self.pose_command:
+                self._send_command(self._pack_command.pack(sec, nsec, f_c))
+            elif self._p_offset is not None:  # (no pose before the robot's first pose anchors it)
+                # the robot's first pose, moved by x_ref on the n_dof axes (a non-finite x_ref: hold x_s)
+                x_ref = ss.x_ref if math.isfinite(float(ss.x_ref.sum())) else x_s
+                target = self._anchor.copy()
+                target[: self.n_dof] = x_ref + self._p_offset
+                self._send_command(self._pack_pose.pack(sec, nsec, target, self._quat0))
         self._send_twist(self._pack_twist.pack(v_s))
         wrench = self._pack_wrench
         self._send_wrench(wrench.pack(sec, nsec, f_e))
@@ -296,11 +374,20 @@ class SlaveNode(ControlNode, Node):
             link_fade=out.slave_fade,
             transitions=self.supervisor.transitions,
             param_rejections=self._params.rejections,
+            command=("pose" if self.pose_command else "force"),
+            driver_types=dict(self.types) if self.hardware else {},
+            x_measured_ticks=self._x_measured_ticks,
         )
         if self._last is not None:
             x_cmd, x_s, v_s, f_e, f_c = self._last
             d.update(x_cmd=float(x_cmd[0]), x_s=float(x_s[0]), f_e=float(f_e[0]), f_c=float(f_c[0]))
         return d
+
+
+def _full_pose(data: bytes, n: int) -> tuple[float, str, tuple[float, ...]]:
+    """A robot PoseStamped for the pose command: (stamp, frame, x y z and the quaternion x y z w); XCDR1
+    only (another encapsulation is rejected as malformed)."""
+    return decode_pose_stamped_full(data)
 
 
 def main(args: list[str] | None = None) -> None:
