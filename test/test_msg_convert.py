@@ -243,7 +243,7 @@ def _vec6(rng: np.random.Generator, n: int) -> tuple[np.ndarray, list[float]]:
 
 @pytest.mark.parametrize("seed", range(8))
 def test_driver_type_encoders_match_rclpy(seed: int) -> None:
-    from geometry_msgs.msg import Point, PoseStamped, Twist, TwistStamped, Wrench, WrenchStamped
+    from geometry_msgs.msg import Point, PoseStamped, Twist, TwistStamped, WrenchStamped
     from rclpy.serialization import deserialize_message
     from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
@@ -295,7 +295,7 @@ def test_driver_type_encoders_match_rclpy(seed: int) -> None:
 def test_driver_type_decoders_match_rclpy_little_and_big_endian(seed: int) -> None:
     """Decoded from rclpy's bytes (and from the same message in big endian): the values, frame and stamp
     ``deserialize_message`` gives; through msg_convert's parser too (its rclpy fallback included)."""
-    from geometry_msgs.msg import Point, PoseStamped, TwistStamped, Wrench, WrenchStamped
+    from geometry_msgs.msg import Point, PoseStamped, TwistStamped, WrenchStamped
     from rclpy.serialization import serialize_message
     from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 

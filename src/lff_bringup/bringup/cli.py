@@ -33,7 +33,7 @@ from ..config import ConfigError
 from .compose import run_compose
 from .isolate import run_isolate
 from .monitor import live_metrics
-from .plan import EXIT_CONFIG, Plan, StartupError, log, parse_args, prepare
+from .plan import EXIT_CONFIG, EXIT_OK, EXIT_STARTUP, Plan, StartupError, log, parse_args, prepare
 from .runs import RunState, StopFlag
 from .summary import build_summary, print_summary, write_summary
 
@@ -61,6 +61,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     state = RunState(plan, stop)
     log(f"{plan.args.mode} / {plan.args.layout} / method {plan.method[0]}/{plan.method[1]} / nodes "
         f"{', '.join(n.name for n in plan.nodes)}" + (f" / recording to {plan.args.record}" if plan.args.record else ""))
+    if plan.args.check:
+        from .check import run_check
+
+        code = EXIT_STARTUP
+        try:
+            code = run_check(plan, stop)
+        finally:
+            if code != EXIT_OK or plan.args.check_only or stop.is_set():
+                stop.restore()
+        if code != EXIT_OK or plan.args.check_only or stop.is_set():
+            return code
+        log("bring-up check passed: closing the loop")
     try:
         code = run_compose(state) if plan.args.layout == "compose" else run_isolate(state)  # isolate/split/groups
     finally:

@@ -170,15 +170,18 @@ def make_groups(layout: str, nodes: Sequence[NodeSpec], spec: str | None = None)
 # Default topic names (before remapping). The channel's are its own defaults; the nodes' are their
 # documented defaults. Each key topic has the node that publishes it and the nodes that subscribe it:
 # bringup waits until every endpoint of every key topic of the started graph is seen in the graph.
-T_FT = "/lff/master/ft_wrench"            # WrenchStamped F_h (device sim or device driver)
-T_TWIST = "/lff/master/device_twist"      # Twist V_m (device sim or device driver)
-T_CMD = "/lff/master/force_command"       # WrenchStamped actuator command (to device sim or driver)
+T_FT = "/lff/master/ft_wrench"            # F_h (device sim or device driver; types.ft_wrench in hardware mode)
+T_TWIST = "/lff/master/device_twist"      # V_m (device sim or device driver; types.device_twist)
+T_CMD = "/lff/master/force_command"       # actuator command (to device sim or driver; types.force_command)
 T_MASTER_STATE = "/lff/master/state"      # lff_interfaces/MasterState
 T_SLAVE_STATE = "/lff/slave/state"        # lff_interfaces/SlaveState
 T_TARGET = "/lff/operator/target"         # lff_interfaces/OperatorTarget (sim only)
 T_SLAVE_CMD = "/lff/slave/command_wrench"  # WrenchStamped coupling force to the slave robot driver (hardware)
 T_SLAVE_TWIST = "/lff/slave/robot_twist"  # Twist of the slave robot (hardware)
 T_SLAVE_WRENCH = "/lff/slave/robot_wrench"  # WrenchStamped measured F_e at the slave F/T sensor (hardware)
+T_POSITION = "/lff/master/device_position"  # measured device position (hardware, types.device_position)
+T_SLAVE_POSITION = "/lff/slave/robot_position"  # measured robot position (hardware, types.robot_position)
+T_SLAVE_POSE_CMD = "/lff/slave/command_pose"  # PoseStamped reference to the slave robot (hardware, command pose)
 
 
 @dataclass(frozen=True)

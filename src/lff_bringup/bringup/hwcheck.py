@@ -12,7 +12,7 @@ from .monitor import Monitor
 from .plan import StartupError, log
 from .runs import RunState
 
-__all__ = ["HardwareInput", "HARDWARE_INPUTS", "hardware_check"]
+__all__ = ["HardwareInput", "hardware_inputs", "hardware_outputs", "hardware_check"]
 
 
 # ------------------------------------------------------------------------------------------- hardware check
@@ -21,16 +21,54 @@ class HardwareInput:
     side: str
     topic: str
     type_name: str                   # pkg/msg/Name
-    frame_param: tuple[str, str] | None  # (node, parameter) holding the expected frame id
+    frame_param: tuple[str, str] | None  # (node, parameter) holding the expected frame id (types with a header)
     what: str
+    key: str = ""                    # the declared type's short name (WrenchStamped, Twist, ...)
+    rate_node: str = ""              # the node whose rate_hz the input is expected at
 
 
-HARDWARE_INPUTS = (
-    HardwareInput("master", G.T_FT, "geometry_msgs/msg/WrenchStamped", ("master_controller", "ft_frame_id"), "handle F/T sensor wrench"),
-    HardwareInput("master", G.T_TWIST, "geometry_msgs/msg/Twist", None, "haptic device twist"),
-    HardwareInput("slave", G.T_SLAVE_TWIST, "geometry_msgs/msg/Twist", None, "slave robot twist"),
-    HardwareInput("slave", G.T_SLAVE_WRENCH, "geometry_msgs/msg/WrenchStamped", ("slave", "robot_wrench_frame_id"), "slave F/T sensor wrench"),
+# (side, default topic, node, types parameter, frame parameter of the stamped type, what)
+_INPUTS = (
+    ("master", G.T_FT, "master_controller", "types.ft_wrench", "ft_frame_id", "handle F/T sensor wrench"),
+    ("master", G.T_TWIST, "master_controller", "types.device_twist", "command_frame_id", "haptic device twist"),
+    ("master", G.T_POSITION, "master_controller", "types.device_position", "command_frame_id", "haptic device position"),
+    ("slave", G.T_SLAVE_TWIST, "slave", "types.robot_twist", "robot_base_frame_id", "slave robot twist"),
+    ("slave", G.T_SLAVE_WRENCH, "slave", "types.robot_wrench", "robot_wrench_frame_id", "slave F/T sensor wrench"),
+    ("slave", G.T_SLAVE_POSITION, "slave", "types.robot_position", "robot_base_frame_id", "slave robot position"),
 )
+
+
+def hardware_inputs(values: dict[str, dict[str, Any]]) -> list[HardwareInput]:
+    """The driver inputs of a hardware run in their declared types (a position only where declared)."""
+    from lff_common.driver_msgs import HAS_HEADER, NO_POSITION, full_name
+
+    out = []
+    for side, topic, node, type_param, frame_param, what in _INPUTS:
+        nv = values.get(node, {})
+        declared = str(nv.get(type_param, NO_POSITION))
+        if declared == NO_POSITION:
+            continue
+        out.append(HardwareInput(side, topic, full_name(declared), (node, frame_param) if HAS_HEADER[declared] else None,
+                                 what, declared, node))
+    return out
+
+
+def hardware_outputs(values: dict[str, dict[str, Any]]) -> list[HardwareInput]:
+    """The commands a hardware run publishes to the drivers, in their declared types."""
+    from lff_common.driver_msgs import full_name
+
+    mv, sv = values.get("master_controller", {}), values.get("slave", {})
+    out = [HardwareInput("master", G.T_CMD, full_name(str(mv.get("types.force_command", "WrenchStamped"))),
+                         ("master_controller", "command_frame_id"), "haptic device force command",
+                         str(mv.get("types.force_command", "WrenchStamped")), "master_controller")]
+    if sv.get("command") == "pose":
+        out.append(HardwareInput("slave", G.T_SLAVE_POSE_CMD, full_name("PoseStamped"), ("slave", "robot_base_frame_id"),
+                                 "slave robot pose command", "PoseStamped", "slave"))
+    else:
+        t = str(sv.get("types.command", "WrenchStamped"))
+        out.append(HardwareInput("slave", G.T_SLAVE_CMD, full_name(t), ("slave", "command_frame_id"),
+                                 "slave robot force command", t, "slave"))
+    return out
 
 
 def hardware_check(state: RunState, mon: Monitor, spin: Any) -> None:
@@ -42,7 +80,7 @@ def hardware_check(state: RunState, mon: Monitor, spin: Any) -> None:
     sides = {n.side for n in plan.nodes}
     problems: list[str] = []
     checked: list[str] = []
-    for hw in HARDWARE_INPUTS:
+    for hw in hardware_inputs(plan.values):
         if hw.side not in sides:
             continue
         topic = mon.resolve(hw.topic)

@@ -103,6 +103,24 @@ def parse_args(argv: Sequence[str] | None) -> tuple[argparse.Namespace, list[str
                         "the device running until the master has fallen back, at most S seconds, before stopping "
                         f"the graph (default {FAULT_GRACE_S:g})")
     p.add_argument("--quiet", action="store_true", help="no summary table on stdout")
+    chk = p.add_argument_group("bring-up check (--mode hardware; docs/hardware.md)")
+    chk.add_argument("--check", action="store_true",
+                     help="before the loop closes, check the live drivers step by step (inputs, frames/stamps, F/T "
+                          "bias, sign, command path, e-stop/watchdog); a failed step ends the run (exit 3)")
+    chk.add_argument("--check-only", action="store_true", help="run the check and stop (implies --check)")
+    chk.add_argument("--consent-test-force", action="store_true",
+                     help="the operator consents to the check's test force on the device (without it the command "
+                          "path step fails)")
+    chk.add_argument("--test-force", type=float, default=2.0, metavar="N", help="test force along +x [N] (<= 5)")
+    chk.add_argument("--input-rate", type=float, default=None, metavar="HZ",
+                     help="expected driver rate (default: the consuming node's rate_hz); >= 90 %% passes")
+    chk.add_argument("--check-window", type=float, default=1.0, metavar="S", help="measuring window of a step [s]")
+    chk.add_argument("--settle", type=float, default=2.0, metavar="S", help="wait after 'let go' before the bias [s]")
+    chk.add_argument("--bias-max", type=float, default=2.0, metavar="N", help="largest F/T bias that passes [N]")
+    chk.add_argument("--push-force", type=float, default=2.0, metavar="N", help="|F_h x| that counts as the push [N]")
+    chk.add_argument("--push-timeout", type=float, default=15.0, metavar="S", help="wait for the push [s]")
+    chk.add_argument("--check-latency", type=float, default=0.03, metavar="S",
+                     help="delivery allowance added to the e-stop and watchdog bounds [s]")
     a = p.parse_args(argv)
     return a, ros_args
 
@@ -169,6 +187,24 @@ def prepare(argv: Sequence[str] | None = None) -> Plan:
         raise ConfigError("--mode hardware needs slave.mode: hardware")
     if a.mode == "sim" and values["slave"]["mode"] != "sim":
         raise ConfigError("--mode sim with slave.mode: hardware; pass --mode hardware")
+    from lff_common.driver_msgs import DriverTypeError, check_position_dof
+    from lff_slave.params import check_slave_drivers
+
+    try:  # the driver types against n_dof and the slave's command option (what the nodes would refuse)
+        check_position_dof(str(values["master_controller"]["types.device_position"]),
+                           int(values["master_controller"]["n_dof"]))
+        check_slave_drivers(values["slave"])
+    except DriverTypeError as exc:
+        raise ConfigError(str(exc)) from None
+    if a.mode == "sim":
+        # the device sim speaks WrenchStamped / Twist and takes a WrenchStamped command
+        sim_types = {"types.ft_wrench": "WrenchStamped", "types.device_twist": "Twist",
+                     "types.force_command": "WrenchStamped", "types.device_position": "none"}
+        wrong = [f"master_controller.{k}={values['master_controller'][k]}" for k, t in sim_types.items()
+                 if values["master_controller"].get(k, t) != t]
+        if wrong:
+            raise ConfigError(f"--mode sim: the device sim speaks the default types, not {', '.join(wrong)} "
+                              "(driver types are for --mode hardware)")
     domain = a.domain_id
     if domain is not None and not 0 <= domain <= 232:
         raise ConfigError(f"--domain-id {domain}: must be 0..232 (0..101 on Linux for every node to start)")
@@ -180,6 +216,20 @@ def prepare(argv: Sequence[str] | None = None) -> Plan:
         raise ConfigError(f"--duration {a.duration}: must be > 0")
     if not 0 <= a.rt_priority <= 99:
         raise ConfigError(f"--rt-priority {a.rt_priority}: must be 1..99 (0 = off)")
+    if a.check_only:
+        a.check = True
+    if a.check and a.mode != "hardware":
+        raise ConfigError("--check checks the live drivers: it needs --mode hardware")
+    if a.check and a.layout != "compose":
+        raise ConfigError("--check runs before the graph starts in this process: use the default --compose layout")
+    if not (0.0 < a.test_force <= 5.0):
+        raise ConfigError(f"--test-force {a.test_force}: must be in (0, 5] N")
+    for name in ("check_window", "settle", "bias_max", "push_force", "push_timeout", "check_latency"):
+        value = getattr(a, name)
+        if not (math.isfinite(value) and value >= 0.0) or (name in ("check_window", "push_force", "push_timeout") and value == 0.0):
+            raise ConfigError(f"--{name.replace('_', '-')} {value}: must be > 0")
+    if a.input_rate is not None and not (math.isfinite(a.input_rate) and a.input_rate > 0.0):
+        raise ConfigError(f"--input-rate {a.input_rate}: must be > 0")
     if a.match_timeout <= 0 or a.input_timeout <= 0:
         raise ConfigError("--match-timeout and --input-timeout must be > 0")
     if not (math.isfinite(a.fault_grace_s) and 0.0 <= a.fault_grace_s <= 10.0):
