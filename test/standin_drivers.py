@@ -16,8 +16,9 @@ orientation), applies the newest force command, or with ``--command-type PoseSta
 pose reference (minus ``--base``) through a simulated Cartesian impedance controller (``--stiffness``,
 ``--damping``; a silent reference is held, as such controllers do).
 
-Times of the faults and of the push count from the first command received (the loop closed), or with
-``--times-from start`` from the stand-in's start (the bring-up check runs before any command).
+Times of the faults and of the push count from the first command received (the loop closed), with
+``--times-from motion`` from the first nonzero one, with ``--times-from start`` from the stand-in's start
+(the bring-up check runs before any command).
 Faults for the tests: ``--silent-after S`` stops publishing (still listening), ``--malformed-at S`` sends
 ``--malformed-count`` bad samples per input topic (undecodable bytes, NaN values and, for types with a
 header, a wrong frame; one every 5 ms among the good ones), ``--ft-sign -1`` wires the F/T sensor's x
@@ -84,7 +85,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--silent-after", type=float, default=math.inf)
     p.add_argument("--malformed-at", type=float, default=math.inf)
     p.add_argument("--malformed-count", type=int, default=20)
-    p.add_argument("--times-from", choices=("command", "start"), default="command")
+    p.add_argument("--times-from", choices=("command", "motion", "start"), default="command")
     p.add_argument("--trace", type=Path, default=None)
     p.add_argument("--ready-file", type=Path, default=None, help="touched once the publishers exist")
     return p.parse_args(argv)
@@ -178,7 +179,8 @@ class StandIn:
         self.cmd.append(x)
         if math.isfinite(x):
             self.u, self.u_s = x, time.monotonic()
-            if self.t_loop is None and self.a.times_from == "command":
+            if self.t_loop is None and (self.a.times_from == "command" or (
+                    self.a.times_from == "motion" and abs(x) > 1e-6)):
                 self.t_loop, self.loop_tick = self.u_s, self.ticks
             if self.a.role == "device" and self.t_start_traj is None and self.a.operator == "trajectory":
                 self.t_start_traj = self.ticks * self.dt + self.a.start_delay

@@ -290,15 +290,15 @@ def test_malformed_samples_of_each_type_are_rejected_and_counted(procs: Procs, c
 
 @pytest.mark.parametrize("robot_kind", ["force", "pose"])
 def test_a_silent_driver_makes_the_command_fade_within_the_watchdog_bound(procs: Procs, robot_kind: str) -> None:
-    """The operator pushes along +x from 4.0 s to 5.0 s after the first command (the device moves, the
-    slave follows: both commands nonzero); the robot's driver goes silent at 4.3 s, the device's at 4.6 s,
-    in the push (from the first command each receives; bringup's start-up check is done by then). Each
-    stand-in records the commands it
+    """The operator pushes along +x from 4.0 s to 5.0 s after the first command (bringup's start-up check
+    is done by then): the device moves, the slave follows, both commands are nonzero. The robot's driver
+    goes silent 0.3 s after the first nonzero command it receives, the device's 4.6 s after its first
+    command, in the push. Each stand-in records the commands it
     receives: from its last sample to an exact zero force (or, for the pose command, a reference equal to
     the robot's last measured position: zero spring force) within FADE_BOUND_S."""
     overrides = COMBOS["pose"][0] if robot_kind == "pose" else {}
     robot_args = COMBOS["pose"][2] if robot_kind == "pose" else []
-    robot = procs.standin("robot", "--run-s", "40", *robot_args, "--silent-after", "4.3")
+    robot = procs.standin("robot", "--run-s", "40", *robot_args, "--times-from", "motion", "--silent-after", "0.3")
     device = procs.standin("device", "--run-s", "40", "--operator", "push", "--push-at", "4.0",
                            "--silent-after", "4.6")
     procs.bringup("--duration", "7", *_sets(overrides))
