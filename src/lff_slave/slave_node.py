@@ -14,7 +14,8 @@ slave port energy back, then move the slave:
   F_e from ``/lff/slave/robot_wrench`` (``types.robot_wrench``: WrenchStamped in ``robot_wrench_frame_id``,
   or Wrench); x_s is the robot's measured position from ``/lff/slave/robot_position``
   (``types.robot_position`` PoseStamped or Point, minus its value at the first sample) or, without one, is
-  integrated from V_s (also between position samples). The command stays at zero (state ``waiting``) until
+  integrated from V_s (also between position samples, except for the pose command, which holds the last
+  measured position). The command stays at zero (state ``waiting``) until
   the robot inputs have arrived, validated, in the expected frame.
 - ``command: pose`` (a robot behind its own impedance controller): instead of F_c the slave publishes the
   reference x_ref = x_s + F_c / K_p (K_d and C3 unused: :mod:`lff_slave.core`) on ``/lff/slave/command_pose``
@@ -294,7 +295,10 @@ class SlaveNode(ControlNode, Node):
                         self._quat0 = tuple(float(q) for q in p[3:7])
                 self._x_hw = p[:n] - self._p_offset
                 self._x_measured_ticks += 1
-            else:
+            elif not self.pose_command:
+                # between position samples (or without any): integrate V_s. The pose command holds the last
+                # measured position instead: its reference is anchored at what the robot reported, so a
+                # silent driver leaves it at the robot's last measured pose once faded (zero spring force)
                 self._x_hw = self._x_hw + v_s * dt
             x_s, f_e = self._x_hw, self._robot_f
         else:
