@@ -412,4 +412,5 @@ def test_check_detects_each_failure_mode_by_name(procs: Procs, failure: str) -> 
     for text in expect[1]:
         assert text in step["why"] + step["measured"], (failure, text, step)
     assert f"FAILED at step '{expect[0]}'" in out and "refusing to go on" in out
+    print(f"[drivers] check, {failure}: " + next(line for line in out.splitlines() if " FAIL " in line))
     assert "command path" not in steps or failure == "command path"  # no test force after a failed step
