@@ -94,13 +94,15 @@ class _Stream:
 class BringupCheck:
     """The check's steps on one node (``node``, spun by ``spin(seconds)``) in ``plan``'s context."""
 
-    def __init__(self, plan: Plan, node: Any, spin: Callable[[float], None], context: Any,
+    def __init__(self, plan: Plan, node: Any, spin: Callable[[float], None], context: Any, executor: Any,
                  out: Any = sys.stdout) -> None:
         from lff_common.msg_convert import driver_input_parser, message_class
         from lff_common.qos import CONTROL_SUB_QOS
 
         self.plan, self.node, self.spin, self.context, self.out = plan, node, spin, context, out
+        self._executor = executor
         self.a = plan.args
+        self._step = STEPS[0]
         self.results: list[CheckResult] = []
         sides = {n.side for n in plan.nodes}
         self.inputs = [hw for hw in hardware_inputs(plan.values) if hw.side in sides]
@@ -130,8 +132,8 @@ class BringupCheck:
                 continue
             out.append((t, stamp, frame, values))
         if bad:
-            raise CheckFailed(CheckResult("inputs", False, f"{self.streams[hw_topic].topic}: {bad} of {len(samples)} "
-                                          "samples undecodable", f"the driver's messages are not {self.streams[hw_topic].hw.key}"))
+            self._record(CheckResult(self._step, False, f"{self.streams[hw_topic].topic}: {bad} of {len(samples)} "
+                                     "samples undecodable", f"the driver's messages are not {self.streams[hw_topic].hw.key}"))
         return out
 
     def _n(self, hw: HardwareInput) -> int:
@@ -368,8 +370,9 @@ class BringupCheck:
         measured = f"test force {peak:.2f} N (<= {amp:g} N) -> device {dx * 1e3:+.2f} mm"
         if pos is not None:
             p = [val[0] for t, _, _, val in self._decode(pos.hw.topic, pos.since(t0), n) if t <= t1]
-            if len(p) > 1:
-                numbers["dx_position_m"] = p[-1] - p[0] if abs(p[-1] - p[0]) > abs(max(p) - p[0]) else max(p) - p[0]
+            if len(p) > 1:  # the largest excursion from where the test force started
+                lo, hi = min(p) - p[0], max(p) - p[0]
+                numbers["dx_position_m"] = hi if abs(hi) >= abs(lo) else lo
                 measured += f" (position {numbers['dx_position_m'] * 1e3:+.2f} mm)"
         if abs(dx) < 2e-4:
             self._record(CheckResult("command path", False, measured, "the device did not move under the test force: "
@@ -502,8 +505,10 @@ class BringupCheck:
 
     # ------------------------------------------------------------------ all
     def run(self) -> list[CheckResult]:
-        for step in (self.step_inputs, self.step_frames, self.step_bias, self.step_sign, self.step_command_path,
-                     self.step_estop_watchdog):
+        steps = (self.step_inputs, self.step_frames, self.step_bias, self.step_sign, self.step_command_path,
+                 self.step_estop_watchdog)
+        for name, step in zip(STEPS, steps):
+            self._step = name
             step()
         return self.results
 
@@ -535,8 +540,7 @@ def run_check(plan: Plan, stop: Any, out: Any = sys.stdout) -> int:
 
         executor.spin_until_future_complete(Future(), timeout_sec=max(timeout, 0.0))
 
-    check = BringupCheck(plan, node, spin, ctx, out)
-    check._executor = executor
+    check = BringupCheck(plan, node, spin, ctx, executor, out)
     code = EXIT_OK
     print(f"[check] bring-up check of {', '.join(sorted({n.side for n in plan.nodes}))} "
           f"({len(check.inputs)} driver inputs)", file=out, flush=True)
