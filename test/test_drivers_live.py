@@ -283,6 +283,8 @@ def test_malformed_samples_of_each_type_are_rejected_and_counted(procs: Procs, c
             assert 0.8 * n <= got.get("frame", 0) <= n, (node, key, got)
         else:
             assert "frame" not in got, (node, key, got)  # no header, no frame to check
+    print(f"[drivers] malformed, {combo}: " + json.dumps({n: s["nodes"][n]["rejected_by_input"]
+                                                           for n in ("master_controller", "slave")}))
     for node in ("master_controller", "slave"):  # the total the node reports (MasterState.rejected_samples)
         by_input = s["nodes"][node]["rejected_by_input"]
         assert s["nodes"][node]["rejected_samples"] == sum(sum(v.values()) for v in by_input.values()), node
