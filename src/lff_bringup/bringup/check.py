@@ -272,10 +272,14 @@ class BringupCheck:
         deadline = time.monotonic() + float(self.a.push_timeout)
         n = self._n(ft.hw)
         seen = None
+        strong: list[float] = []
+        start = len(ft.samples)  # (only the samples not looked at yet are decoded)
         while time.monotonic() < deadline and seen is None:
             self._spin_for(0.1)
-            got = self._decode(ft.hw.topic, ft.since(t0), n)
-            strong = [t for t, _, _, v in got if abs(v[0]) > self.a.push_force]
+            end = len(ft.samples)
+            got = self._decode(ft.hw.topic, [x for x in ft.samples[start:end] if x[0] >= t0], n)
+            start = end
+            strong += [t for t, _, _, v in got if abs(v[0]) > self.a.push_force]
             if len(strong) >= 20:
                 seen = strong[0]
         if seen is None:
