@@ -416,3 +416,19 @@ def test_check_detects_each_failure_mode_by_name(procs: Procs, failure: str) -> 
     assert f"FAILED at step '{expect[0]}'" in out and "refusing to go on" in out
     print(f"[drivers] check, {failure}: " + next(line for line in out.splitlines() if " FAIL " in line))
     assert "command path" not in steps or failure == "command path"  # no test force after a failed step
+
+
+def test_check_passed_then_the_loop_closes(procs: Procs) -> None:
+    """``--check`` (not ``--check-only``): once every step passed, bringup goes on and runs the graph."""
+    procs.standin("robot", "--run-s", "120")
+    procs.standin("device", "--run-s", "120", "--operator", "push", "--times-from", "start", "--push-at", "14")
+    procs.start("run", [sys.executable, "-m", "lff_bringup.bringup", "--mode", "hardware", "--check",
+                        "--consent-test-force", "--push-timeout", "30", "--settle", "0.5", "--duration", "3",
+                        "--summary", str(procs.tmp / "summary.json"), "--quiet"])
+    rc = procs.wait("run", 150.0)
+    out = procs.log("run")
+    assert rc == 0, out[-4000:]
+    assert "[check] all checks passed" in out and "bring-up check passed: closing the loop" in out
+    assert out.index("closing the loop") < out.index("hardware inputs ok")
+    s = procs.summary()
+    assert s["status"] == "completed" and s["nodes"]["master_controller"]["ticks"] > 1000, s["status"]
