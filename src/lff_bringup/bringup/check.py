@@ -17,9 +17,10 @@ failed an earlier step:
    more than ``--push-force`` N along x; passes when F_h x and V_m x agree in sign while it lasts (and
    the measured position, if declared, moves along +x).
 5. ``command path`` (only with ``--consent-test-force``; without it the step fails: the loop must not
-   close on an untested command path): a test force of ``--test-force`` N (<= 5 N, <= limits.force) along
-   +x, ramped in and out with a raised cosine over 0.3 s each and held 0.6 s, published by the check on the
-   command topic in its declared type, then an exact zero; passes when the device moves along +x.
+   close on an untested command path): once the device is at rest (|V_m x| < 5 mm/s for 0.5 s, within
+   ``--push-timeout``), a test force of ``--test-force`` N (<= 5 N, <= limits.force) along +x, ramped in and
+   out with a raised cosine over 0.3 s each and held 0.6 s, published by the check on the command topic in
+   its declared type, then an exact zero; passes when the device moves along +x.
 6. ``e-stop / watchdog``: the real ``master_controller`` node, built here with its F/T input relayed by
    the check: the latched ``/lff/estop`` must bring the command the driver receives to an exact zero
    within ``safety.estop_fade_time_s`` (+ one tick + ``--check-latency``), and the relay going silent must
@@ -51,6 +52,9 @@ MAX_TEST_FORCE_N = 5.0
 STEPS = ("inputs", "frames/stamps", "ft bias", "sign", "command path", "e-stop / watchdog")
 RATE_FRACTION = 0.9
 RELAY_TOPIC = "/lff/check/ft_wrench"
+# the command path waits until the device is at rest: |V_m x| below this for REST_S
+REST_VELOCITY = 0.005
+REST_S = 0.5
 
 
 @dataclass
@@ -334,8 +338,13 @@ class BringupCheck:
         amp = min(float(self.a.test_force), MAX_TEST_FORCE_N, float(mv["limits.force"]))
         enc = command_encoder(out.key, str(mv["command_frame_id"]), n)
         pub = self.node.create_publisher(message_class(out.key), out.topic, CONTROL_PUB_QOS)
-        log(f"check: hands off: the device is pushed with {amp:g} N along +x for 1.2 s")
         tw, pos = self._stream(G.T_TWIST), self._stream(G.T_POSITION)
+        assert tw is not None
+        log(f"check: hands off: the device will be pushed with {amp:g} N along +x for 1.2 s once it is at rest")
+        if self._wait_rest(tw, n) is None:
+            self._record(CheckResult("command path", False, "the device never came to rest",
+                                     f"|V_m x| stayed above {REST_VELOCITY * 1e3:g} mm/s for {self.a.push_timeout:g} s "
+                                     "(hands off the handle?)"))
         ramp, hold = 0.3, 0.6
         period = 1.0 / float(mv["rate_hz"])
         t0 = time.time()
@@ -367,9 +376,8 @@ class BringupCheck:
                 self.spin(period)
             self.node.destroy_publisher(pub)
         t1 = time.time()
-        assert tw is not None
         v = np.array([val[0] for t, _, _, val in self._decode(tw.hw.topic, tw.since(t0), n) if t <= t1])
-        dx = float(np.sum(v)) / max(len(v), 1) * (t1 - t0) if v.size else 0.0
+        dx = float(v.mean()) * (t1 - t0) if v.size else 0.0  # the displacement over the test force
         numbers = {"test_force_N": peak, "v_mean_m_s": float(v.mean()) if v.size else 0.0, "dx_twist_m": dx}
         measured = f"test force {peak:.2f} N (<= {amp:g} N) -> device {dx * 1e3:+.2f} mm"
         if pos is not None:
@@ -483,6 +491,17 @@ class BringupCheck:
             self.node.destroy_publisher(relay)
             self.node.destroy_publisher(estop_pub)
             ft.recording = True
+
+    def _wait_rest(self, tw: _Stream, n: int) -> float | None:
+        """Wait (at most ``--push-timeout``) until |V_m x| < REST_VELOCITY for REST_S; the time, or None."""
+        deadline = time.monotonic() + float(self.a.push_timeout)
+        while time.monotonic() < deadline:
+            self._spin_for(0.1)
+            now = time.time()
+            recent = [abs(val[0]) for t, _, _, val in self._decode(tw.hw.topic, tw.since(now - REST_S), n)]
+            if len(recent) > 10 and max(recent) < REST_VELOCITY:
+                return now
+        return None
 
     def _wait_zero(self, cmds: list[tuple[float, float]], t0: float, timeout_s: float,
                    state_ok: Callable[[], bool]) -> float | None:
