@@ -338,7 +338,7 @@ def test_a_silent_driver_makes_the_command_fade_within_the_watchdog_bound(procs:
 # ------------------------------------------------------------------------------------------- --check
 def _check(procs: Procs, *args: str, timeout_s: float = 120.0) -> tuple[int, str, dict]:
     procs.start("check", [sys.executable, "-m", "lff_bringup.bringup", "--mode", "hardware", "--check-only",
-                          "--summary", str(procs.tmp / "summary.json"), "--settle", "0.5", "--input-timeout", "3",
+                          "--summary", str(procs.tmp / "summary.json"), "--settle", "0.5", "--input-timeout", "10",
                           *args])
     rc = procs.wait("check", timeout_s)
     out = procs.log("check")
@@ -398,7 +398,9 @@ def test_check_detects_each_failure_mode_by_name(procs: Procs, failure: str) -> 
     procs.standin("robot", *robot)
     if failure != "missing input":
         procs.standin("device", *device)
-    rc, out, result = _check(procs, "--consent-test-force", "--push-timeout", "30")
+    # (a missing input is waited for --input-timeout: 3 s here, 10 s, for discovery on a loaded machine, else)
+    extra = ["--input-timeout", "3"] if failure == "missing input" else []
+    rc, out, result = _check(procs, "--consent-test-force", "--push-timeout", "30", *extra)
     assert rc == 3, out[-4000:]
     steps = _steps(result)
     failed = [k for k, s in steps.items() if not s["passed"]]
