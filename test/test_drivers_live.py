@@ -369,8 +369,9 @@ def test_check_passes_every_step_with_good_drivers_and_consent(procs: Procs) -> 
     assert steps["sign"]["numbers"]["f_h_x_N"] > 2.0 and steps["sign"]["numbers"]["v_m_x_m_s"] > 0.0
     cp = steps["command path"]["numbers"]
     assert 0.0 < cp["test_force_N"] <= 2.0 + 1e-9 and cp["dx_twist_m"] > 2e-4, cp
-    ew = steps["e-stop / watchdog"]["numbers"]
-    assert ew["estop_ms"] <= ew["estop_bound_ms"] and ew["watchdog_ms"] <= ew["watchdog_bound_ms"], ew
+    for side in ("master", "slave"):  # both controllers, one after the other
+        ew = steps["e-stop / watchdog"]["numbers"][side]
+        assert ew["estop_ms"] <= ew["estop_bound_ms"] and ew["watchdog_ms"] <= ew["watchdog_bound_ms"], (side, ew)
     print("[drivers] check:", json.dumps({k: v["measured"] for k, v in steps.items()}, indent=1))
 
 

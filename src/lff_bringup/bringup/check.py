@@ -21,13 +21,14 @@ failed an earlier step:
    ``--push-timeout``), a test force of ``--test-force`` N (<= 5 N, <= limits.force) along +x, ramped in and
    out with a raised cosine over 0.3 s each and held 0.6 s, published by the check on the command topic in
    its declared type, then an exact zero; passes when the device moves along +x.
-6. ``e-stop / watchdog``: the real ``master_controller`` node, built here with its F/T input relayed by
-   the check: the latched ``/lff/estop`` must bring the command the driver receives to an exact zero
-   within ``safety.estop_fade_time_s`` (+ one tick + ``--check-latency``), and the relay going silent must
-   bring it to zero within ``safety.input_timeout_s + safety.fade_time_s`` (+ the same); the e-stop is
-   reset and the node stopped (its command faded) before the check ends.
+6. ``e-stop / watchdog``: per started side, one after the other, the real ``master_controller`` (or
+   ``slave``) node, built here with its F/T input (the robot's wrench) relayed by the check: the latched
+   ``/lff/estop`` must make the command the driver receives safe (an exact zero force; a pose command
+   within 0.1 mm of the robot's last measured position) within ``safety.estop_fade_time_s`` (+ one tick +
+   ``--check-latency``), and the relay going silent within ``safety.input_timeout_s + safety.fade_time_s``
+   (+ the same); the e-stop is reset and the node stopped (its command faded) before the check ends.
 
-Steps 4-6 act on the master side (the operator's device) only: the slave robot gets steps 1-3.
+Steps 4 and 5 act on the master side (the operator's device) only.
 """
 
 from __future__ import annotations
@@ -52,6 +53,9 @@ MAX_TEST_FORCE_N = 5.0
 STEPS = ("inputs", "frames/stamps", "ft bias", "sign", "command path", "e-stop / watchdog")
 RATE_FRACTION = 0.9
 RELAY_TOPIC = "/lff/check/ft_wrench"
+RELAY_TOPIC_SLAVE = "/lff/check/robot_wrench"
+# a pose command is 'safe' (zero spring force) within this of the robot's last measured position
+POSE_HOLD_TOL_M = 1e-4
 # the command path waits until the device is at rest: |V_m x| below this for REST_S
 REST_VELOCITY = 0.005
 REST_S = 0.5
@@ -395,28 +399,43 @@ class BringupCheck:
         self._record(CheckResult("command path", True, measured, "", numbers))
 
     def step_estop_watchdog(self) -> None:
-        if not self.master:
-            self._record(CheckResult("e-stop / watchdog", True, "master side not started: not checked"))
+        sides = [side for side in ("master", "slave") if side in {n.side for n in self.plan.nodes}]
+        if not sides:
+            self._record(CheckResult("e-stop / watchdog", True, "no controller side started: not checked"))
             return
+        parts, numbers = [], {}
+        for side in sides:  # one node at a time (the e-stop topic is shared)
+            measured, nums = self._estop_watchdog(side)
+            parts.append(measured)
+            numbers[side] = nums
+        self._record(CheckResult("e-stop / watchdog", True, "; ".join(parts), "", numbers))
+
+    def _estop_watchdog(self, side: str) -> tuple[str, dict[str, Any]]:
+        """Build the side's controller node with its F/T input relayed by the check, then measure the
+        e-stop and the watchdog (relay silent) from the trigger to the command the driver receives being
+        'safe': an exact zero force, or for a pose command the robot's last measured position."""
         from std_msgs.msg import Bool
 
         from lff_common.driver_msgs import input_decoder
         from lff_common.msg_convert import message_class
         from lff_common.qos import CONTROL_PUB_QOS, CONTROL_SUB_QOS, LATCHED_QOS
 
-        mv = self.plan.values["master_controller"]
-        n = int(mv["n_dof"])
-        out = next(o for o in hardware_outputs(self.plan.values) if o.side == "master")
+        node_name = "master_controller" if side == "master" else "slave"
+        v = self.plan.values[node_name]
+        n = int(v["n_dof"])
+        out = next(o for o in hardware_outputs(self.plan.values) if o.side == side)
+        pose = out.key == "PoseStamped"
         decode = input_decoder(out.key)
         cmds: list[tuple[float, float]] = []
 
         def on_cmd(data: bytes) -> None:
             cmds.append((time.time(), float(decode(data, n)[2][0])))
 
-        cmd_topic = self.node.resolve_topic_name(out.topic)
-        sub = self.node.create_subscription(message_class(out.key), cmd_topic, on_cmd, CONTROL_SUB_QOS, raw=True)
-        ft = self.streams[G.T_FT]
-        relay = self.node.create_publisher(message_class(ft.hw.key), RELAY_TOPIC, CONTROL_PUB_QOS)
+        sub = self.node.create_subscription(message_class(out.key), self.node.resolve_topic_name(out.topic), on_cmd,
+                                            CONTROL_SUB_QOS, raw=True)
+        ft = self.streams[G.T_FT if side == "master" else G.T_SLAVE_WRENCH]
+        relay_topic = RELAY_TOPIC if side == "master" else RELAY_TOPIC_SLAVE
+        relay = self.node.create_publisher(message_class(ft.hw.key), relay_topic, CONTROL_PUB_QOS)
         relaying = {"on": True, "last": 0.0}
 
         def forward(data: bytes) -> None:
@@ -428,64 +447,75 @@ class BringupCheck:
         relay_sub = self.node.create_subscription(message_class(ft.hw.key), ft.topic, forward, CONTROL_SUB_QOS, raw=True)
         ft.recording = False
         estop_pub = self.node.create_publisher(Bool, "/lff/estop", LATCHED_QOS)
+        pos = self._stream(G.T_SLAVE_POSITION)
+
+        def safe(u: float) -> bool:
+            if not pose:
+                return u == 0.0
+            assert pos is not None and pos.samples  # (command pose requires the robot's PoseStamped)
+            x = self._decode(pos.hw.topic, pos.samples[-1:], n)[0][3][0]
+            return abs(u - x) < POSE_HOLD_TOL_M
+
+        what = ("device force" if side == "master" else "robot pose" if pose else "robot force")
         latency = float(self.a.check_latency)
-        dt = 1.0 / float(mv["rate_hz"])
-        master = None
-        numbers: dict[str, Any] = {}
+        dt = 1.0 / float(v["rate_hz"])
+        ctl = None
+        nums: dict[str, Any] = {}
         try:
-            master = self._build_master()
+            ctl = self._build(node_name, ft.hw.topic, relay_topic)
             deadline = time.monotonic() + 10.0
-            while master.state not in ("ready", "active") and time.monotonic() < deadline:
+            while ctl.state not in ("ready", "active") and time.monotonic() < deadline:
                 self.spin(0.02)
-            if master.state not in ("ready", "active"):
-                self._record(CheckResult("e-stop / watchdog", False, f"master_controller {master.state}",
-                                         f"the master controller never got its inputs: {master.stats()['fault_reason']}"))
+            if ctl.state not in ("ready", "active"):
+                self._record(CheckResult("e-stop / watchdog", False, f"{node_name} {ctl.state}",
+                                         f"the {node_name} never got its inputs: {ctl.stats()['fault_reason']}"))
             self._spin_for(0.3)
-            # e-stop
             u_before = cmds[-1][1] if cmds else math.nan
             t_e = time.time()
             estop_pub.publish(Bool(data=True))
-            zero_at = self._wait_zero(cmds, t_e, 1.0, lambda: master.state == "estop")
-            bound_e = float(mv["safety.estop_fade_time_s"]) + dt + latency
-            numbers["estop_ms"] = None if zero_at is None else (zero_at - t_e) * 1e3
-            numbers["estop_bound_ms"] = bound_e * 1e3
-            if zero_at is None or zero_at - t_e > bound_e:
-                self._record(CheckResult("e-stop / watchdog", False, f"e-stop: command {u_before:+.3f} N, zero "
-                                         + ("never" if zero_at is None else f"after {(zero_at - t_e) * 1e3:.1f} ms"),
-                                         f"the e-stop did not zero the command within {bound_e * 1e3:.0f} ms", numbers))
+            at = self._wait_safe(cmds, t_e, 1.0, lambda: ctl.state == "estop", safe)
+            bound_e = float(v["safety.estop_fade_time_s"]) + dt + latency
+            nums["estop_ms"] = None if at is None else (at - t_e) * 1e3
+            nums["estop_bound_ms"] = bound_e * 1e3
+            if at is None or at - t_e > bound_e:
+                self._record(CheckResult("e-stop / watchdog", False, f"{what} command after the e-stop: "
+                                         + ("never safe" if at is None else f"safe after {(at - t_e) * 1e3:.1f} ms"),
+                                         f"the e-stop did not bring the {node_name}'s command to "
+                                         f"{'the measured pose' if pose else 'zero'} within {bound_e * 1e3:.0f} ms", nums))
             estop_pub.publish(Bool(data=False))
             self._spin_for(0.1)
-            _ok, why = master.estop.reset()
+            _ok, why = ctl.estop.reset()
             deadline = time.monotonic() + 3.0
-            while master.state == "estop" and time.monotonic() < deadline:
+            while ctl.state == "estop" and time.monotonic() < deadline:
                 self.spin(0.02)
-            if master.state == "estop":
-                self._record(CheckResult("e-stop / watchdog", False, "e-stop latched", f"reset refused: {why}", numbers))
+            if ctl.state == "estop":
+                self._record(CheckResult("e-stop / watchdog", False, f"{node_name}: e-stop latched",
+                                         f"reset refused: {why}", nums))
             self._spin_for(0.3)
-            # watchdog: the relayed F/T input goes silent
             u_before_w = cmds[-1][1] if cmds else math.nan
             relaying["on"] = False
             t_w = relaying["last"]
-            zero_at = self._wait_zero(cmds, t_w, 1.0, lambda: master.state == "fault")
-            bound_w = float(mv["safety.input_timeout_s"]) + float(mv["safety.fade_time_s"]) + dt + latency
-            numbers["watchdog_ms"] = None if zero_at is None else (zero_at - t_w) * 1e3
-            numbers["watchdog_bound_ms"] = bound_w * 1e3
+            at = self._wait_safe(cmds, t_w, 1.0, lambda: ctl.state == "fault", safe)
+            bound_w = float(v["safety.input_timeout_s"]) + float(v["safety.fade_time_s"]) + dt + latency
+            nums["watchdog_ms"] = None if at is None else (at - t_w) * 1e3
+            nums["watchdog_bound_ms"] = bound_w * 1e3
             relaying["on"] = True
-            measured = (f"e-stop: {u_before:+.3f} N -> 0 in {numbers['estop_ms']:.1f} ms (bound {bound_e * 1e3:.0f} ms); "
-                        f"watchdog: {u_before_w:+.3f} N -> 0 in "
-                        + ("never" if zero_at is None else f"{numbers['watchdog_ms']:.1f} ms") + f" (bound {bound_w * 1e3:.0f} ms)")
-            if zero_at is None or zero_at - t_w > bound_w:
+            unit = "m" if pose else "N"
+            measured = (f"{what}: e-stop {u_before:+.3f} {unit} -> {'hold' if pose else '0'} in {nums['estop_ms']:.1f} ms "
+                        f"(bound {bound_e * 1e3:.0f} ms), watchdog {u_before_w:+.3f} {unit} -> {'hold' if pose else '0'} in "
+                        + ("never" if at is None else f"{nums['watchdog_ms']:.1f} ms") + f" (bound {bound_w * 1e3:.0f} ms)")
+            if at is None or at - t_w > bound_w:
                 self._record(CheckResult("e-stop / watchdog", False, measured,
-                                         f"a silent F/T input did not fade the command to zero within {bound_w * 1e3:.0f} ms",
-                                         numbers))
-            self._record(CheckResult("e-stop / watchdog", True, measured, "", numbers))
+                                         f"a silent {ft.hw.what} did not make the {node_name}'s command safe within "
+                                         f"{bound_w * 1e3:.0f} ms", nums))
+            return measured, nums
         finally:
-            if master is not None:
+            if ctl is not None:
                 from lff_common.node_support import stop_while_ticking
 
-                stop_while_ticking([master], self.spin, "end of the bring-up check")
-                self._executor.remove_node(master)
-                master.destroy_node()
+                stop_while_ticking([ctl], self.spin, "end of the bring-up check")
+                self._executor.remove_node(ctl)
+                ctl.destroy_node()
             self.node.destroy_subscription(relay_sub)
             self.node.destroy_subscription(sub)
             self.node.destroy_publisher(relay)
@@ -503,26 +533,28 @@ class BringupCheck:
                 return now
         return None
 
-    def _wait_zero(self, cmds: list[tuple[float, float]], t0: float, timeout_s: float,
-                   state_ok: Callable[[], bool]) -> float | None:
-        """Arrival time of the first exact-zero command after ``t0`` once ``state_ok()`` (None: not in time)."""
+    def _wait_safe(self, cmds: list[tuple[float, float]], t0: float, timeout_s: float, state_ok: Callable[[], bool],
+                   safe: Callable[[float], bool]) -> float | None:
+        """Arrival time of the first safe command after ``t0`` after which every one is safe, once
+        ``state_ok()`` (None: not within ``timeout_s``)."""
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             self.spin(0.005)
             if state_ok():
-                for t, u in cmds:
-                    if t >= t0 and u == 0.0:
-                        # and every later one zero too (an e-stop or a fault holds it)
-                        if all(v == 0.0 for s, v in cmds if s >= t):
-                            return t
+                later = [(t, u) for t, u in cmds if t >= t0]
+                for i, (t, u) in enumerate(later):
+                    if safe(u) and all(safe(w) for _, w in later[i:]):
+                        return t
         return None
 
-    def _build_master(self) -> Any:
-        spec = G.NODES["master_controller"]
+    def _build(self, node_name: str, relayed: str, relay_topic: str) -> Any:
+        """The real controller node of ``node_name`` in the check's context, its ``relayed`` input remapped
+        onto the check's relay."""
+        spec = G.NODES[node_name]
         cls = G.load_class(spec)
         params = G.ros_parameters(spec.key, self.plan.values[spec.key])
-        node = cls(node_name="master_controller", context=self.context, parameter_overrides=params,
-                   cli_args=["--ros-args", "-r", f"{G.T_FT}:={RELAY_TOPIC}"])
+        node = cls(node_name=node_name, context=self.context, parameter_overrides=params,
+                   cli_args=["--ros-args", "-r", f"{relayed}:={relay_topic}"])
         self._executor.add_node(node)
         return node
 
