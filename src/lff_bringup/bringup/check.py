@@ -8,9 +8,10 @@ failed an earlier step:
 1. ``inputs``: every driver input of the started sides (in its declared type, ``types.*``) has a publisher
    of that type and arrives at >= 90 % of the expected rate (``--input-rate``, default the consuming
    node's ``rate_hz``) over ``--check-window`` seconds; undecodable samples fail it.
-2. ``frames/stamps``: every sample of a type with a header is in the configured frame, and its stamp
-   is within the node's ``safety.max_age_s`` of this machine's clock and never goes backwards; types
-   without a header are reported as checked by arrival time only.
+2. ``frames/stamps``: every sample of a type with a header is in the configured frame, its stamps never
+   go backwards, and 99 % of them are within the node's ``safety.max_age_s`` of this machine's clock (the
+   node rejects the odd late one itself); types without a header are reported as checked by arrival time
+   only.
 3. ``ft bias``: asks the operator to let go of the handle, waits ``--settle`` s, and measures the mean
    handle force (and, slave side, the robot's F_e out of contact): |mean| <= ``--bias-max`` N per axis.
 4. ``sign``: asks for a push of the handle along +x and waits up to ``--push-timeout`` s for a force of
@@ -222,6 +223,7 @@ class BringupCheck:
             max_age = float(self.plan.values[node]["safety.max_age_s"])
             numbers[st.topic] = {"frames": sorted(frames), "expected_frame": expected,
                                  "age_ms_p50": float(np.median(ages) * 1e3) if ages.size else None,
+                                 "age_ms_p99": float(np.percentile(np.abs(ages), 99) * 1e3) if ages.size else None,
                                  "age_ms_max": float(np.max(np.abs(ages)) * 1e3) if ages.size else None,
                                  "backwards": back}
             if expected and frames != {expected}:
@@ -229,16 +231,18 @@ class BringupCheck:
                 self._record(CheckResult("frames/stamps", False, f"{st.topic}: frame {', '.join(map(repr, wrong))}",
                                          f"{hw.what} is stamped in frame {wrong[0]!r}, expected {expected!r} "
                                          f"({node}.{param})", numbers))
-            if ages.size and max_age > 0.0 and float(np.max(np.abs(ages))) > max_age:
-                self._record(CheckResult("frames/stamps", False, f"{st.topic}: stamp age up to "
-                                         f"{float(np.max(np.abs(ages))) * 1e3:.1f} ms",
+            # (the 99th percentile: a single late sample, a stall of this process or the driver's, is what the
+            # node's own age check rejects and counts; clocks out of sync or a stale driver move them all)
+            if ages.size and max_age > 0.0 and float(np.percentile(np.abs(ages), 99)) > max_age:
+                self._record(CheckResult("frames/stamps", False, f"{st.topic}: stamp age p99 "
+                                         f"{float(np.percentile(np.abs(ages), 99)) * 1e3:.1f} ms",
                                          f"{hw.what}: stamps beyond {node}.safety.max_age_s = {max_age * 1e3:.0f} ms "
                                          "(clocks not synchronised, or a stale driver)", numbers))
             if back:
                 self._record(CheckResult("frames/stamps", False, f"{st.topic}: {back} stamps backwards",
                                          f"{hw.what}: stamps go backwards", numbers))
             parts.append(f"{st.topic}: frame {expected!r}, age p50 {numbers[st.topic]['age_ms_p50']:.2f} ms "
-                         f"max {numbers[st.topic]['age_ms_max']:.2f} ms")
+                         f"p99 {numbers[st.topic]['age_ms_p99']:.2f} ms max {numbers[st.topic]['age_ms_max']:.2f} ms")
         self._record(CheckResult("frames/stamps", True, "; ".join(parts), "", numbers))
 
     def _force_stream(self, side: str) -> _Stream | None:
