@@ -539,13 +539,18 @@ class BringupCheck:
 
     def _wait_safe(self, cmds: list[tuple[float, float]], t0: float, timeout_s: float, state_ok: Callable[[], bool],
                    safe: Callable[[float], bool]) -> float | None:
-        """Arrival time of the first safe command after ``t0`` after which every one is safe, once
-        ``state_ok()`` (None: not within ``timeout_s``)."""
+        """The time the command became safe for good after ``t0``: the arrival of the first safe command,
+        sent once the node was seen in its safe state (``state_ok()``, polled every 5 ms: a command that was
+        already zero counts from the state change, not from before it), after which every one is safe.
+        None: not within ``timeout_s``."""
         deadline = time.monotonic() + timeout_s
+        t_state = None
         while time.monotonic() < deadline:
             self.spin(0.005)
-            if state_ok():
-                later = [(t, u) for t, u in cmds if t >= t0]
+            if t_state is None and state_ok():
+                t_state = time.time()
+            if t_state is not None:
+                later = [(t, u) for t, u in cmds if t >= t_state]
                 for i, (t, u) in enumerate(later):
                     if safe(u) and all(safe(w) for _, w in later[i:]):
                         return t
