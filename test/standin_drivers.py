@@ -21,7 +21,7 @@ Times of the faults and of the push count from the first command received (the l
 (the bring-up check runs before any command).
 Faults for the tests: ``--silent-after S`` stops publishing (still listening), ``--malformed-at S`` sends
 ``--malformed-count`` bad samples per input topic (undecodable bytes, NaN values and, for types with a
-header, a wrong frame; one every 5 ms among the good ones), ``--ft-sign -1`` wires the F/T sensor's x
+header, a wrong frame; one at most every 5 ms among the good ones), ``--ft-sign -1`` wires the F/T sensor's x
 inverted, ``--ft-frame`` / ``--wrench-frame`` / ``--frame`` set the frames.
 
 At exit (``--run-s`` elapsed, SIGINT or SIGTERM) it writes ``--trace`` (npz): per tick the wall time ``t``,
@@ -34,6 +34,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import signal
 import sys
 import time
@@ -88,6 +89,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--times-from", choices=("command", "motion", "start"), default="command")
     p.add_argument("--trace", type=Path, default=None)
     p.add_argument("--ready-file", type=Path, default=None, help="touched once the publishers exist")
+    p.add_argument("--rt-priority", type=int, default=0,
+                   help="SCHED_FIFO priority of the timer thread (as real drivers run; 0: normal, or not permitted)")
     return p.parse_args(argv)
 
 
@@ -242,12 +245,10 @@ class StandIn:
         if t_run < a.malformed_at:
             return None
         kinds = ["bytes", "nan", "frame"]
-        k = int((t_run - a.malformed_at) / 0.005)
-        if k >= a.malformed_count * len(kinds):
+        k = getattr(self, "_bad_sent", 0)  # (counted, not slotted by time: a stalled tick skips none)
+        if k >= a.malformed_count * len(kinds) or t_run - getattr(self, "_bad_t", -math.inf) < 0.005:
             return None
-        if getattr(self, "_last_bad", -1) == k:
-            return None
-        self._last_bad = k
+        self._bad_sent, self._bad_t = k + 1, t_run
         return kinds[k % len(kinds)]
 
     def _publish(self, f: float, v: float, x: float, bad: str | None) -> None:
@@ -307,6 +308,11 @@ def main(argv: list[str] | None = None) -> int:
 
     ex = EventsExecutor()
     ex.add_node(standin.node)
+    if a.rt_priority:
+        try:  # the calling (executor) thread only: the DDS threads rclpy already started keep SCHED_OTHER
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(a.rt_priority))
+        except (PermissionError, OSError) as exc:
+            print(f"standin: SCHED_FIFO {a.rt_priority} not permitted ({exc}); normal scheduling", file=sys.stderr)
     if a.ready_file is not None:
         a.ready_file.touch()
     deadline = time.monotonic() + a.run_s
