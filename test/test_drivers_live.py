@@ -215,9 +215,11 @@ def test_each_type_combination_closes_the_loop_like_the_sim(procs: Procs, combo:
     # the commands arrived in the declared types (the stand-ins subscribe only those) at about the loop rate
     assert len(d["cmd"]) > 0.5 * run_s * 1000 * 0.5 and len(r["cmd"]) > 0.5 * run_s * 1000 * 0.5
     if overrides.get("master_controller", {}).get("types.device_position", "none") != "none":
-        assert mc["x_measured_ticks"] > 0.2 * mc["ticks"], mc  # x_m from the measured position
+        # x_m from the measured position (ticks that had a new sample: samples arrive in bursts between
+        # the ticks of two unsynchronised 1 kHz loops, the ticks in between integrate from the last one)
+        assert mc["x_measured_ticks"] > 0.05 * mc["ticks"], mc
     if overrides.get("slave", {}).get("types.robot_position", "none") != "none":
-        assert sl["x_measured_ticks"] > 0.2 * sl["ticks"], sl
+        assert sl["x_measured_ticks"] > 0.05 * sl["ticks"], sl
     # rejections: only samples a stall made stale
     for node in (mc, sl):
         kinds = {k for reasons in node["rejected_by_input"].values() for k in reasons}
