@@ -496,7 +496,8 @@ def _threads(pid: int) -> dict[int, tuple[str, int, int]]:
 def test_rt_priority_reaches_only_the_control_threads(run, tmp_path: Path) -> None:
     """``--rt-priority N``: SCHED_FIFO N for each node process's control thread (its main thread, which
     spins the executor) and the executor threads it starts; the DDS transport receive threads one below;
-    the other DDS threads, started before, stay SCHED_OTHER, and so does the supervising bringup process."""
+    the other DDS threads, started before, stay SCHED_OTHER; the supervising bringup process's monitor
+    runs 10 below the loops."""
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
         os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
@@ -504,7 +505,8 @@ def test_rt_priority_reaches_only_the_control_threads(run, tmp_path: Path) -> No
         pytest.skip("SCHED_FIFO not permitted here (needs root or CAP_SYS_NICE)")
     b = run("--split", "--rt-priority", "10", "--duration", "30")
     assert b.wait_line("running", 60.0), b.stderr[-3000:]
-    assert os.sched_getscheduler(b.proc.pid) == os.SCHED_OTHER
+    # the supervisor's monitor 10 below the loops (at least 1)
+    assert (os.sched_getscheduler(b.proc.pid), os.sched_getparam(b.proc.pid).sched_priority) == (os.SCHED_FIFO, 1)
     for pid in (_child_pid(b, "master_controller"), _child_pid(b, "slave")):
         threads = _threads(pid)
         _name, main_policy, main_prio = threads[pid]

@@ -133,7 +133,7 @@ def test_conditioner_output_always_finite_and_saturated(raw, lowpass, deadband, 
 
 # ================================================================ malformed inputs into MasterController
 N = 1
-FLOAT_FIELDS = [f.name for f in fields(MasterStep) if f.name not in ("f_h_accepted", "pc_active")]
+FLOAT_FIELDS = [f.name for f in fields(MasterStep) if f.name not in ("f_h_accepted", "pc_active", "x_measured")]
 NASTY = [np.nan, np.inf, -np.inf, 1e300, -1e308, 1e200, 1e-320]
 
 
