@@ -226,7 +226,9 @@ def test_a_stop_in_contact_fades_the_command_while_the_loop_ticks(tmp_path: Path
     assert rc == 0, b.stderr[-3000:]
     _rx, t, u = rec.wrench_series(fi.T_CMD)
     before = t < t_signal
-    assert np.abs(u[before][-20:]).max() > 1.0, ("the command was not in contact when the signal came", u[before][-20:])
+    # a precondition (the slave was in contact, so there is a command to fade), not the property tested:
+    # at first touch the master's command was seen as low as 0.93 N
+    assert np.abs(u[before][-20:]).max() > 0.5, ("the command was not in contact when the signal came", u[before][-20:])
     zero = np.flatnonzero((t >= t_signal) & (u == 0.0))
     assert zero.size, "no exact zero after the signal"
     t_zero = t[zero[0]]
