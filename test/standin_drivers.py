@@ -83,6 +83,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--base", type=float, nargs=3, default=(0.0, 0.0, 0.0), help="position of x = 0 [m]")
     p.add_argument("--stiffness", type=float, default=2500.0, help="robot: impedance stiffness [N/m]")
     p.add_argument("--damping", type=float, default=40.0, help="robot: impedance damping [N s/m]")
+    p.add_argument("--stamp-offset", type=float, default=0.0,
+                   help="stamps this many seconds ahead of the clock (negative: behind, as an unsynchronised clock)")
     p.add_argument("--silent-after", type=float, default=math.inf)
     p.add_argument("--malformed-at", type=float, default=math.inf)
     p.add_argument("--malformed-count", type=int, default=20)
@@ -94,8 +96,12 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     return p.parse_args(argv)
 
 
+STAMP_OFFSET_NS = 0  # --stamp-offset
+
+
 def _stamp(node, msg) -> None:
-    msg.header.stamp = node.get_clock().now().to_msg()
+    t = node.get_clock().now().nanoseconds + STAMP_OFFSET_NS
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(t, 1_000_000_000)
 
 
 def _vector_msg(type_name: str, x: float, frame: str, node):
@@ -298,7 +304,9 @@ class StandIn:
 
 
 def main(argv: list[str] | None = None) -> int:
+    global STAMP_OFFSET_NS
     a = parse_args(argv)
+    STAMP_OFFSET_NS = int(round(a.stamp_offset * 1e9))
     rclpy.init()
     stop = {"flag": False}
     for s in (signal.SIGINT, signal.SIGTERM):

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lff_bringup.bag.tap import TapError, TapReader, TapRing, topic_type_name
+from lff_bringup.bag.tap import TapChain, TapError, TapReader, TapRing, topic_type_name
 
 
 def _ring(tmp_path: Path, capacity: int = 1 << 16) -> TapRing:
@@ -89,3 +89,47 @@ def test_topic_type_name() -> None:
         __module__ = "geometry_msgs.msg._wrench_stamped"
 
     assert topic_type_name(WrenchStamped) == "geometry_msgs/msg/WrenchStamped"
+
+
+class _Pub:
+    """What TapRing.wrap reads of an rclpy publisher: its topic name and message type."""
+
+    def __init__(self, topic_name: str, msg_type: type) -> None:
+        self.topic_name, self.msg_type = topic_name, msg_type
+
+
+def test_a_chain_of_taps_publishes_once_and_copies_into_each_ring_only_its_topics(tmp_path: Path) -> None:
+    """The recorder's tap (every topic) and the console's (``only`` the state topics) on the same publishers."""
+
+    class MasterState:  # (a type named like the message: topic_type_name reads module and name)
+        __module__ = "lff_interfaces.msg._master_state"
+
+    class WrenchStamped:
+        __module__ = "geometry_msgs.msg._wrench_stamped"
+
+    bag = TapRing(tmp_path / "bag")
+    console = TapRing(tmp_path / "console", only={"/lff/master/state"})
+    chain = TapChain(bag, None, console)
+    published: list[tuple[str, bytes]] = []
+    state = chain.wrap(_Pub("/lff/master/state", MasterState), lambda d: published.append(("state", d)))
+    def cmd_publish(d: bytes) -> None:
+        published.append(("cmd", d))
+
+    cmd = chain.wrap(_Pub("/lff/master/force_command", WrenchStamped), cmd_publish)
+    state(b"s1__")
+    cmd(b"c1__")
+    state(b"s2__")
+    assert published == [("state", b"s1__"), ("cmd", b"c1__"), ("state", b"s2__")]  # once each, in order
+    rb, rc = TapReader(bag.path), TapReader(console.path)
+    assert rb.refresh_topics() == {0: ("/lff/master/state", "lff_interfaces/msg/MasterState"),
+                                   1: ("/lff/master/force_command", "geometry_msgs/msg/WrenchStamped")}
+    assert [(t, d) for t, _, d in rb.read()] == [(0, b"s1__"), (1, b"c1__"), (0, b"s2__")]
+    assert rc.refresh_topics() == {0: ("/lff/master/state", "lff_interfaces/msg/MasterState")}
+    assert [(t, d) for t, _, d in rc.read()] == [(0, b"s1__"), (0, b"s2__")]
+    # a topic the console's tap does not carry is not wrapped at all: the function handed in comes back
+    assert console.wrap(_Pub("/lff/master/force_command", WrenchStamped), cmd_publish) is cmd_publish
+    for r in (rb, rc):
+        r.close()
+    for ring in (bag, console):
+        ring.close()
+        ring.unlink()

@@ -240,11 +240,13 @@ def test_plots_update_and_draw_the_master_state_samples(rig: Rig) -> None:
     # the page's newest sample is a few batches (33 ms each) behind the probe's at most (a loaded machine
     # delays the console and the browser, normal-priority processes, more than this probe)
     assert newest_probe - seq < 400, (newest_probe, seq)
-    # the page's samples are the MasterState samples: same seq, same numbers (the probe, a Python reader,
-    # may itself miss a sample under load: compare the newest ones both have)
+    # the page's samples are the MasterState samples: same seq, same numbers (the probe, a Python reader in
+    # this busy test process, may itself miss samples under load, a stall's worth in a row: compare up to 50
+    # that both have, spread over the whole window the page received since ``first``)
     by_seq = rig.probe.by_seq
-    common = [q for q in range(seq, seq - 300, -1) if q in by_seq][:50]
-    assert len(common) >= 20, (seq, sorted(by_seq)[-5:])
+    both = [q for q in range(seq, int(first["seq"]), -1) if q in by_seq]
+    common = both[:: max(1, len(both) // 50)][:50]
+    assert len(common) >= 20, (first["seq"], seq, len(both), sorted(by_seq)[-5:])
     for q in common:
         sample = latest if q == seq else rig.js("return window.lffConsole.find('m', arguments[0])", q)
         _, msg = by_seq[q]

@@ -38,7 +38,15 @@ BAND_RATE_HZ = 900.0
 # watchdog bound of a silent driver: input timeout 20 ms + fade 50 ms + one tick, plus delivery and a
 # loaded machine's scheduling (the stand-in's own timer, the command's DDS hop)
 FADE_BOUND_S = 0.020 + 0.050 + 0.001 + 0.030
+# Scheduling of the stand-ins. Alone with the check (no graph) they run SCHED_FIFO 40, as real drivers run,
+# so the check's rate step measures them, not the machine. Beside the real-time graph they run SCHED_OTHER:
+# its control thread takes ~0.94 of a core in hardware mode and each Python stand-in ~0.35, more than the
+# kernel's real-time budget (sched_rt_runtime_us, 95 %) on 2 cores; RT throttling then stalls every
+# real-time thread for 20-35 ms at each 1 s period boundary (both drivers "silent" at the same instant
+# every second), a delay inside the device's local LFF loop that drove it unstable (measured: cmd at the
+# 60 N limit, the robot beyond 5 m/s). Real drivers cost a fraction of that.
 STANDIN_RT_PRIORITY = 40
+STANDIN_RT_BESIDE_GRAPH = 0
 
 
 def _domain_id() -> int:
@@ -73,13 +81,11 @@ class Procs:
         self.procs[name] = p
         return p
 
-    def standin(self, role: str, *args: str) -> Path:
+    def standin(self, role: str, *args: str, rt_priority: int = STANDIN_RT_BESIDE_GRAPH) -> Path:
         trace = self.tmp / f"{role}.npz"
         ready = self.tmp / f"{role}.ready"
-        # (SCHED_FIFO below the graph's control threads, as a real driver runs: else, on 2 shared cores, the
-        # real-time graph starves the stand-ins and the check rightly fails them for their rate)
         self.start(role, [sys.executable, str(STANDIN), "--role", role, "--trace", str(trace), "--ready-file",
-                          str(ready), "--rt-priority", str(STANDIN_RT_PRIORITY), *args])
+                          str(ready), "--rt-priority", str(rt_priority), *args])
         deadline = time.monotonic() + 30.0
         while not ready.exists() and time.monotonic() < deadline:
             assert self.procs[role].poll() is None, self.log(role)
@@ -364,8 +370,9 @@ def test_check_passes_every_step_with_good_drivers_and_consent(procs: Procs) -> 
     """Both sides' drivers as configured, the operator lets go, then pushes along +x (14 s after the
     stand-in started: after the bias step), and consents to the test force: every step passes, each with
     its measured numbers."""
-    procs.standin("robot", "--run-s", "120")
-    procs.standin("device", "--run-s", "120", "--operator", "push", "--times-from", "start", "--push-at", "14")
+    procs.standin("robot", "--run-s", "120", rt_priority=STANDIN_RT_PRIORITY)
+    procs.standin("device", "--run-s", "120", "--operator", "push", "--times-from", "start", "--push-at", "14",
+                   rt_priority=STANDIN_RT_PRIORITY)
     rc, out, result = _check(procs, "--consent-test-force", "--push-timeout", "30")
     assert rc == 0, out[-4000:]
     assert "[check] all checks passed" in out
@@ -386,8 +393,9 @@ def test_check_passes_every_step_with_good_drivers_and_consent(procs: Procs) -> 
 
 
 def test_check_refuses_without_consent_at_the_command_path(procs: Procs) -> None:
-    procs.standin("robot", "--run-s", "120")
-    procs.standin("device", "--run-s", "120", "--operator", "push", "--times-from", "start", "--push-at", "14")
+    procs.standin("robot", "--run-s", "120", rt_priority=STANDIN_RT_PRIORITY)
+    procs.standin("device", "--run-s", "120", "--operator", "push", "--times-from", "start", "--push-at", "14",
+                   rt_priority=STANDIN_RT_PRIORITY)
     rc, out, result = _check(procs, "--push-timeout", "30")
     assert rc == 3, out[-4000:]
     assert "FAILED at step 'command path'" in out and "--consent-test-force" in out, out[-3000:]
@@ -396,7 +404,7 @@ def test_check_refuses_without_consent_at_the_command_path(procs: Procs) -> None
     assert "e-stop / watchdog" not in steps  # nothing after the failed step ran
 
 
-@pytest.mark.parametrize("failure", ["missing input", "silent driver", "wrong frame", "inverted sign"])
+@pytest.mark.parametrize("failure", ["missing input", "silent driver", "wrong frame", "stale stamps", "inverted sign"])
 def test_check_detects_each_failure_mode_by_name(procs: Procs, failure: str) -> None:
     robot = ["--run-s", "120"]
     device = ["--run-s", "120", "--operator", "push", "--times-from", "start", "--push-at", "12"]
@@ -404,11 +412,13 @@ def test_check_detects_each_failure_mode_by_name(procs: Procs, failure: str) -> 
         device += ["--silent-after", "0"]  # its publishers exist, it never publishes
     elif failure == "wrong frame":
         device += ["--ft-frame", "wrong_ft_frame"]
+    elif failure == "stale stamps":
+        device += ["--stamp-offset", "-0.2"]  # its clock 200 ms behind this machine's (max_age_s 50 ms)
     elif failure == "inverted sign":
         device += ["--ft-sign", "-1"]
-    procs.standin("robot", *robot)
+    procs.standin("robot", *robot, rt_priority=STANDIN_RT_PRIORITY)
     if failure != "missing input":
-        procs.standin("device", *device)
+        procs.standin("device", *device, rt_priority=STANDIN_RT_PRIORITY)
     # (a missing input is waited for --input-timeout: 3 s here, 10 s, for discovery on a loaded machine, else)
     extra = ["--input-timeout", "3"] if failure == "missing input" else []
     rc, out, result = _check(procs, "--consent-test-force", "--push-timeout", "30", *extra)
@@ -421,6 +431,7 @@ def test_check_detects_each_failure_mode_by_name(procs: Procs, failure: str) -> 
         "missing input": ("inputs", ["/lff/master/ft_wrench", "missing"]),
         "silent driver": ("inputs", ["handle F/T sensor wrench", "0 Hz", "silent"]),
         "wrong frame": ("frames/stamps", ["'wrong_ft_frame'", "expected 'lff_handle_ft'", "ft_frame_id"]),
+        "stale stamps": ("frames/stamps", ["/lff/master/ft_wrench: stamp age p50 2", "safety.max_age_s = 50 ms"]),
         "inverted sign": ("sign", ["inverted sign"]),
     }[failure]
     assert step["step"] == expect[0], (failure, step)
@@ -433,8 +444,9 @@ def test_check_detects_each_failure_mode_by_name(procs: Procs, failure: str) -> 
 
 def test_check_passed_then_the_loop_closes(procs: Procs) -> None:
     """``--check`` (not ``--check-only``): once every step passed, bringup goes on and runs the graph."""
-    procs.standin("robot", "--run-s", "120")
-    procs.standin("device", "--run-s", "120", "--operator", "push", "--times-from", "start", "--push-at", "14")
+    procs.standin("robot", "--run-s", "120", rt_priority=STANDIN_RT_PRIORITY)
+    procs.standin("device", "--run-s", "120", "--operator", "push", "--times-from", "start", "--push-at", "14",
+                   rt_priority=STANDIN_RT_PRIORITY)
     procs.start("run", [sys.executable, "-m", "lff_bringup.bringup", "--mode", "hardware", "--check",
                         "--consent-test-force", "--push-timeout", "30", "--settle", "0.5", "--duration", "3",
                         "--summary", str(procs.tmp / "summary.json"), "--quiet"])

@@ -41,7 +41,7 @@ def direction_specs(direction: str) -> list[ParamSpec]:
     return [
         ParamSpec(f"{p}.topics", list(inputs), f"Input topics relayed {label}", read_only=True),
         ParamSpec(f"{p}.output_topics", list(outputs), f"Output topics, one per input topic, {label}", read_only=True),
-        ParamSpec(f"{p}.types", [], f"Optional message types (pkg/msg/Name) per input topic; unset or an empty entry: discover from the graph", read_only=True, type_hint="string_array"),
+        ParamSpec(f"{p}.types", [], "Optional message types (pkg/msg/Name) per input topic; unset or an empty entry: discover from the graph", read_only=True, type_hint="string_array"),
         ParamSpec(f"{p}.delay_s", 0.015, f"Constant one-way delay {label}", "s", 0.0, MAX_DELAY_S),
         ParamSpec(f"{p}.jitter_s", 0.0, f"Gaussian delay jitter (std) {label}", "s", 0.0, 0.5),
         ParamSpec(f"{p}.reorder", False, f"Let jittered packets overtake each other {label}"),

@@ -33,11 +33,11 @@ import os
 import struct
 import tempfile
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Collection, Iterator
 from pathlib import Path
 from typing import Any
 
-__all__ = ["TapError", "TapRing", "TapReader", "DEFAULT_CAPACITY", "topic_type_name"]
+__all__ = ["TapChain", "TapError", "TapRing", "TapReader", "DEFAULT_CAPACITY", "topic_type_name"]
 
 MAGIC = int.from_bytes(b"LFFTAP01", "little")
 (H_MAGIC, H_CAPACITY, H_WRITE, H_READ, H_PUT, H_DROPPED, H_DROPPED_BYTES, H_TABLE_LEN, H_TABLE_CAP, H_CLOSED,
@@ -67,9 +67,12 @@ class TapRing:
     """The producer: creates the tap file; :meth:`register` a topic, :meth:`put` its messages.
 
     One thread puts (the composed graph's executor thread); :meth:`wrap` is what
-    ``raw_publish`` calls with a tap installed."""
+    ``raw_publish`` calls with a tap installed. ``only``: the topics to tap (default all); the others'
+    publishers are left unwrapped, at no cost (the console's tap carries the three state topics)."""
 
-    def __init__(self, path: str | os.PathLike[str] | None = None, *, capacity: int = DEFAULT_CAPACITY) -> None:
+    def __init__(self, path: str | os.PathLike[str] | None = None, *, capacity: int = DEFAULT_CAPACITY,
+                 only: Collection[str] | None = None) -> None:
+        self.only = frozenset(only) if only is not None else None
         if capacity < 1 << 16 or capacity % 8:
             raise TapError(f"tap capacity {capacity}: must be a multiple of 8 and >= 64 KiB")
         self.path = Path(path) if path is not None else Path(_shm_dir()) / f"lff-tap-{os.getpid()}-{time.time_ns()}"
@@ -129,6 +132,8 @@ class TapRing:
     def wrap(self, publisher: Any, publish: Callable[[bytes], None]) -> Callable[[bytes], None]:
         """``publish`` followed by a copy into the ring (the publish first: the loop's output never waits
         for the bag)."""
+        if self.only is not None and publisher.topic_name not in self.only:
+            return publish
         idx = self.register(publisher.topic_name, topic_type_name(publisher.msg_type))
         put = self.put
         now = time.time_ns
@@ -202,6 +207,20 @@ class TapRing:
             self.path.unlink()
         except FileNotFoundError:
             pass
+
+
+class TapChain:
+    """Several taps on the same publishers (the recorder's and the console's, each with its own ring and
+    reader): each wraps the function the one before returned, so a message is published once and then
+    copied into each ring in turn. ``None`` entries are skipped."""
+
+    def __init__(self, *taps: TapRing | None) -> None:
+        self.taps = [t for t in taps if t is not None]
+
+    def wrap(self, publisher: Any, publish: Callable[[bytes], None]) -> Callable[[bytes], None]:
+        for tap in self.taps:
+            publish = tap.wrap(publisher, publish)
+        return publish
 
 
 class TapReader:

@@ -9,9 +9,9 @@ failed an earlier step:
    of that type and arrives at >= 90 % of the expected rate (``--input-rate``, default the consuming
    node's ``rate_hz``) over ``--check-window`` seconds; undecodable samples fail it.
 2. ``frames/stamps``: every sample of a type with a header is in the configured frame, its stamps never
-   go backwards, and 99 % of them are within the node's ``safety.max_age_s`` of this machine's clock (the
-   node rejects the odd late one itself); types without a header are reported as checked by arrival time
-   only.
+   go backwards, and their median age (arrival on this machine's clock minus stamp) is within the node's
+   ``safety.max_age_s`` (p99 and max reported); types without a header are reported as checked by arrival
+   time only.
 3. ``ft bias``: asks the operator to let go of the handle, waits ``--settle`` s, and measures the mean
    handle force (and, slave side, the robot's F_e out of contact): |mean| <= ``--bias-max`` N per axis.
 4. ``sign``: asks for a push of the handle along +x and waits up to ``--push-timeout`` s for a force of
@@ -231,11 +231,12 @@ class BringupCheck:
                 self._record(CheckResult("frames/stamps", False, f"{st.topic}: frame {', '.join(map(repr, wrong))}",
                                          f"{hw.what} is stamped in frame {wrong[0]!r}, expected {expected!r} "
                                          f"({node}.{param})", numbers))
-            # (the 99th percentile: a single late sample, a stall of this process or the driver's, is what the
-            # node's own age check rejects and counts; clocks out of sync or a stale driver move them all)
-            if ages.size and max_age > 0.0 and float(np.percentile(np.abs(ages), 99)) > max_age:
-                self._record(CheckResult("frames/stamps", False, f"{st.topic}: stamp age p99 "
-                                         f"{float(np.percentile(np.abs(ages), 99)) * 1e3:.1f} ms",
+            # (the median: a stall of this process or the driver's delays a whole run of samples, a 200 ms
+            # one ~10 % of the window, which moves the p99 but not the median; the node's own age check rejects
+            # and counts those. Clocks out of sync or a stale driver move them all)
+            if ages.size and max_age > 0.0 and abs(float(np.median(ages))) > max_age:
+                self._record(CheckResult("frames/stamps", False, f"{st.topic}: stamp age p50 "
+                                         f"{float(np.median(ages)) * 1e3:.1f} ms",
                                          f"{hw.what}: stamps beyond {node}.safety.max_age_s = {max_age * 1e3:.0f} ms "
                                          "(clocks not synchronised, or a stale driver)", numbers))
             if back:
@@ -440,9 +441,13 @@ class BringupCheck:
         ft = self.streams[G.T_FT if side == "master" else G.T_SLAVE_WRENCH]
         relay_topic = RELAY_TOPIC if side == "master" else RELAY_TOPIC_SLAVE
         relay = self.node.create_publisher(message_class(ft.hw.key), relay_topic, CONTROL_PUB_QOS)
-        relaying = {"on": True, "last": 0.0}
+        relaying = {"on": True, "last": 0.0, "closed": False}
 
         def forward(data: bytes) -> None:
+            # (a destroyed subscription's callback can still run once: rclpy defers the destruction of a
+            # handle the executor holds; the relay publisher is gone by then)
+            if relaying["closed"]:
+                return
             ft.samples.append((time.time(), data))
             if relaying["on"]:
                 relay.publish(data)
@@ -514,12 +519,14 @@ class BringupCheck:
                                          f"{bound_w * 1e3:.0f} ms", nums))
             return measured, nums
         finally:
+            relaying["on"] = True  # the controller keeps its input while it fades out ...
             if ctl is not None:
                 from lff_common.node_support import stop_while_ticking
 
                 stop_while_ticking([ctl], self.spin, "end of the bring-up check")
                 self._executor.remove_node(ctl)
                 ctl.destroy_node()
+            relaying["closed"] = True  # ... and nothing is relayed once it is gone
             self.node.destroy_subscription(relay_sub)
             self.node.destroy_subscription(sub)
             self.node.destroy_publisher(relay)

@@ -33,7 +33,7 @@ from lff_common.realtime import DEFAULT_RT_PRIORITY, reset_inherited_realtime, r
 
 from ..config import ConfigError
 from .compose import run_compose
-from .console_proc import start_console, stop_console
+from .console_proc import CONSOLE_TAP_BYTES, CONSOLE_TAP_TOPICS, start_console, stop_console
 from .isolate import run_isolate
 from .monitor import live_metrics
 from .plan import EXIT_CONFIG, EXIT_OK, EXIT_STARTUP, Plan, StartupError, log, parse_args, prepare
@@ -71,9 +71,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     log(f"scheduling: SCHED_FIFO {plan.rt_priority} for the control threads, the DDS receive and event threads one below, "
         "the other threads SCHED_OTHER "
         f"({plan.rt_reason})" if plan.rt_priority else f"scheduling: normal (SCHED_OTHER) ({plan.rt_reason})")
-    console = start_console(plan.args.console, ros_args=plan.ros_args) if plan.args.console is not None else None
     stop = StopFlag()
     state = RunState(plan, stop)
+    console = None
+    if plan.args.console is not None:
+        console_tap = None
+        if plan.args.layout == "compose":
+            # the console reads the state topics from shared memory, not over DDS (no remote reader on them
+            # for the control process to serve: docs/console.md, "What it costs the loop")
+            from lff_bringup.bag.tap import TapRing
+
+            console_tap = state.extra["console_tap"] = TapRing(capacity=CONSOLE_TAP_BYTES, only=CONSOLE_TAP_TOPICS)
+        console = start_console(plan.args.console, ros_args=plan.ros_args,
+                                tap=str(console_tap.path) if console_tap is not None else None)
     log(f"{plan.args.mode} / {plan.args.layout} / method {plan.method[0]}/{plan.method[1]} / nodes "
         f"{', '.join(n.name for n in plan.nodes)}" + (f" / recording to {plan.args.record}" if plan.args.record else ""))
     if plan.args.check:
@@ -94,6 +104,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         stop.restore()
         if console is not None:
             stop_console(console)
+        if state.extra.get("console_tap") is not None:
+            console_tap = state.extra.pop("console_tap")
+            state.extra["console_tap_stats"] = console_tap.stats()
+            console_tap.close()
+            console_tap.unlink()
     if stop.is_set() and not state.failure:
         state.status = f"stopped by {stop.signal_name}"
     summary = build_summary(state)

@@ -79,7 +79,11 @@ def run_compose(state: RunState) -> int:
             from lff_bringup.bag.tap import TapRing
 
             tap = TapRing()
-            set_publish_tap(tap)
+        console_tap = state.extra.get("console_tap")  # the console's state topics (cli made it for --console)
+        if tap is not None or console_tap is not None:
+            from lff_bringup.bag.tap import TapChain
+
+            set_publish_tap(TapChain(tap, console_tap))
         # Order: downstream first, the device sim (which drives the trajectory) last.
         for spec in sorted(plan.nodes, key=lambda s: ["slave", "channel", "master_controller", "master_device_sim"].index(s.name)):
             node = cg.add(spec, plan.values[spec.key])
@@ -182,9 +186,11 @@ def run_compose(state: RunState) -> int:
             except Exception:  # noqa: BLE001  (teardown)
                 pass
         cg.close()
+        set_publish_tap(None)
+        if state.extra.get("console_tap") is not None:
+            state.extra["console_tap"].close()  # the console sees the end (cli unlinks it once it stopped)
         if tap is not None:  # after the nodes' last messages; the recorder then drains the ring and finalises
             tap.close()
-            set_publish_tap(None)
         _stop_recorder_process(state)
         if tap is not None:
             state.extra["tap"] = tap.stats()

@@ -36,6 +36,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="batches queued per browser before the oldest is dropped (default 60: 2 s at 30 Hz)")
     p.add_argument("--timeout", type=float, default=3.0, help="bound of each parameter / service call [s]")
     p.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: the environment's)")
+    p.add_argument("--tap", default=None, metavar="PATH",
+                   help="read the state topics from this bag tap (shared memory) instead of DDS: what "
+                        "'lff-bringup --console' passes, so the console puts no DDS reader on the 1 kHz topics")
     return p
 
 
@@ -75,7 +78,10 @@ def main(args: Sequence[str] | None = None) -> int:
     else:
         from .server import LiveSource
 
-        source = LiveSource(ros_args, domain_id=a.domain_id, timeout=a.timeout)
+        if a.tap is not None and not os.path.exists(a.tap):
+            print(f"lff-console: --tap {a.tap}: no such file", file=sys.stderr)
+            return 2
+        source = LiveSource(ros_args, domain_id=a.domain_id, timeout=a.timeout, tap=a.tap)
     try:
         server = ConsoleServer(source, host=a.host, port=a.port, token=token, batch_hz=a.batch_hz, queue_len=a.queue)
     except ConsoleSetupError as exc:
@@ -90,6 +96,8 @@ def main(args: Sequence[str] | None = None) -> int:
 
         def ready(url: str) -> None:
             what = f"bag {a.bag}" if a.bag else f"ROS_DOMAIN_ID {a.domain_id if a.domain_id is not None else os.environ.get('ROS_DOMAIN_ID', '0')}"
+            if a.tap:
+                what += f", state topics from the tap {a.tap}"
             print(f"lff-console: {url}  ({what}; Ctrl-C stops)", flush=True)
 
         await server.run(ready, stop)

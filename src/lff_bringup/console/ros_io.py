@@ -49,10 +49,20 @@ class StateReader:
     1000, RELIABLE: a second of samples) as serialized bytes, in one loop of C calls; the server drains
     about 30 times a second. A sample can only be lost when a drain comes more than ~1 s late; the batcher
     counts such losses from the gaps in ``seq``. (An EventsExecutor with a callback per message cost this
-    process three times the CPU at 3 x 1 kHz.)"""
+    process three times the CPU at 3 x 1 kHz.)
 
-    def __init__(self, ros_args: Sequence[str] = (), *, domain_id: int | None = None) -> None:
+    With ``tap`` (the path of the console's bag tap, which ``lff-bringup --console`` creates in the composed
+    control process: :class:`lff_bringup.bag.tap.TapRing` ``only`` the state topics) the state samples
+    are read from that shared-memory ring instead, and the state topics get no DDS reader at all: each
+    one costs every publish in the control process a remote delivery (issue 15's measurement); the
+    channel statistics (1 Hz) and the latched e-stop stay on DDS."""
+
+    def __init__(self, ros_args: Sequence[str] = (), *, domain_id: int | None = None, tap: str | None = None) -> None:
         self.estop_topic: bool | None = None
+        self._tap_path = tap
+        self._tap: Any = None  # a TapReader: the state topics from the console's bag tap, not over DDS
+        self._tap_streams: dict[int, str] = {}
+        self._tapped: dict[str, list[bytes]] = {stream: [] for stream in STATE_TOPICS}
         self.estop_stamp = 0.0
         self._ros_args = list(ros_args)
         self._domain_id = domain_id
@@ -92,8 +102,13 @@ class StateReader:
                         enable_rosout=False)
             classes = {MASTER: MasterState, SLAVE: SlaveState, TARGET: OperatorTarget}
             noop = lambda _msg: None  # noqa: E731 - never called: nothing spins this node
-            for stream, topic in STATE_TOPICS.items():
-                self._subs[stream] = node.create_subscription(classes[stream], topic, noop, state_qos, raw=True)
+            if self._tap_path is not None:
+                from ..bag.tap import TapReader
+
+                self._tap = TapReader(self._tap_path)
+            else:
+                for stream, topic in STATE_TOPICS.items():
+                    self._subs[stream] = node.create_subscription(classes[stream], topic, noop, state_qos, raw=True)
             self._subs["channel"] = node.create_subscription(ChannelStats, T_CHANNEL_STATS, noop, 10, raw=True)
             self._subs["estop"] = node.create_subscription(Bool, T_ESTOP, noop, LATCHED_QOS)
         except Exception as exc:
@@ -116,7 +131,34 @@ class StateReader:
 
     def drain(self, stream: str) -> list[bytes]:
         """Every serialized sample of ``stream`` received since the last drain, oldest first."""
-        return self._take(stream)
+        if self._tap is None:
+            return self._take(stream)
+        with self._lock:
+            if self._tap is not None:
+                self._pump_tap()
+            got, self._tapped[stream] = self._tapped[stream], []
+        return got
+
+    @property
+    def source(self) -> str:
+        """Where the state samples come from: ``tap PATH`` or ``dds``."""
+        return f"tap {self._tap_path}" if self._tap is not None else "dds"
+
+    def _pump_tap(self) -> None:
+        """Everything the control process copied into the console's tap since the last call, by stream
+        (the ring's space is freed as it is read: a stalled console makes the producer drop and count,
+        never wait; the batcher counts those losses from the gaps in ``seq``)."""
+        tap = self._tap
+        if tap.pending == 0:
+            return
+        if tap.refresh_topics():
+            by_topic = {topic: stream for stream, topic in STATE_TOPICS.items()}
+            self._tap_streams = {i: by_topic[name] for i, (name, _type) in tap.topics.items() if name in by_topic}
+        streams, tapped = self._tap_streams, self._tapped
+        for idx, _t_ns, data in tap.read(1 << 20):
+            stream = streams.get(idx)
+            if stream is not None:
+                tapped[stream].append(data)
 
     def channel_stats(self) -> bytes | None:
         got = self._take("channel")
@@ -130,6 +172,9 @@ class StateReader:
 
     def stop(self) -> None:
         with self._lock:
+            if self._tap is not None:
+                self._tap.close()
+                self._tap = None
             if self.node is not None:
                 self.node.destroy_node()
                 self.node = None

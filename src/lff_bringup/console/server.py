@@ -49,15 +49,21 @@ class LiveSource:
 
     mode = "live"
 
-    def __init__(self, ros_args: list[str], *, domain_id: int | None = None, timeout: float = 3.0) -> None:
+    def __init__(self, ros_args: list[str], *, domain_id: int | None = None, timeout: float = 3.0,
+                 tap: str | None = None) -> None:
         from .ros_io import ControlThread, StateReader
 
         self.decoder = StreamDecoder()
-        self.data = StateReader(ros_args, domain_id=domain_id)
+        self.data = StateReader(ros_args, domain_id=domain_id, tap=tap)
         self._deliver: Callable[[dict[str, Any]], None] = lambda m: None
         self.control = ControlThread(lambda m: self._deliver(m), ros_args, domain_id=domain_id, timeout=timeout)
         self.channel: dict[str, Any] = {}
         self.channel_t = math.nan
+
+    @property
+    def data_source(self) -> str:
+        """Where the state samples come from: ``tap PATH`` (``lff-bringup --console``) or ``dds``."""
+        return self.data.source
 
     def start(self, deliver: Callable[[dict[str, Any]], None]) -> None:
         self._deliver = deliver
@@ -198,7 +204,8 @@ class ConsoleServer:
         if not self._authorised(request):
             raise web.HTTPForbidden()
         return web.json_response({
-            "mode": self.source.mode, "pid": os.getpid(), "frames": self.frames, "frame_bytes": self.frame_bytes,
+            "mode": self.source.mode, "source": getattr(self.source, "data_source", self.source.mode),
+            "pid": os.getpid(), "frames": self.frames, "frame_bytes": self.frame_bytes,
             "tick_cpu_s": self.tick_cpu_s,
             "clients": [{"peer": list(c.peer or ()), "queued": len(c.queue), "queued_bytes": c.queue.bytes,
                          "dropped": c.queue.dropped}

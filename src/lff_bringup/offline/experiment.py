@@ -28,7 +28,7 @@ import numpy as np
 import yaml
 
 from ..config import DEFAULT_CONFIG, REPO_CONFIG, ConfigError, apply_sets, load_config_file, resolve_graph
-from .lockstep import SERIES, SimResult, run_lockstep
+from .lockstep import SimResult, run_lockstep
 
 __all__ = ["ExperimentError", "load_cases", "case_values", "check_claims", "run_cases", "main"]
 
