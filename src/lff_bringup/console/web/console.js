@@ -82,7 +82,9 @@
                                          ["m", "f_m", "F~_m"]] },
     alpha: { el: "plot-alpha", lines: [["m", "alpha", "alpha"]], consts: [["master_controller", "gain.alpha_max", "alpha_max"]],
              fromZero: true },
-    damping: { el: "plot-damping", lines: [["m", "gamma", "gamma"], ["m", "beta", "beta"]] },
+    // (asinh scale: gamma spends most of the run at 0 and spikes to 1e4 N s/m when the PC acts; on a linear
+    // axis the spikes flatten everything else)
+    damping: { el: "plot-damping", lines: [["m", "gamma", "gamma"], ["m", "beta", "beta"]], asinh: 1 },
     observers: { el: "plot-observers", lines: [["m", "e_gain", "gain port"], ["m", "w_m", "W_M"], ["s", "w_s", "W_S"]] },
   };
   const plots = {};
@@ -96,13 +98,14 @@
       // for gains (alpha against alpha_max)
       const yRange = (u, lo, hi) => {
         if (!(lo <= hi)) return [0, 1];
+        if (c.asinh) return [Math.min(0, lo), Math.max(10 * c.asinh, 2 * hi)];
         if (c.fromZero) { lo = Math.min(0, lo); hi = Math.max(0, hi); }
         const span = Math.max(hi - lo, 1e-3 * Math.max(1, Math.abs(hi)));
         return [lo - 0.08 * span, hi + 0.08 * span];
       };
       const opts = {
         width: Math.max(400, el.clientWidth - 4), height: 190, series: ser, legend: { live: false },
-        scales: { x: { time: false }, y: { range: yRange } },
+        scales: { x: { time: false }, y: c.asinh ? { range: yRange, distr: 4, asinh: c.asinh } : { range: yRange } },
         axes: [{ label: "" }, { size: 60, space: 20 }], cursor: { drag: { x: false, y: false } },
       };
       plots[name] = { u: new uPlot(opts, [[], ...ser.slice(1).map(() => [])], el), cfg: c, cols: 0, drawn: null };
