@@ -73,17 +73,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         f"({plan.rt_reason})" if plan.rt_priority else f"scheduling: normal (SCHED_OTHER) ({plan.rt_reason})")
     stop = StopFlag()
     state = RunState(plan, stop)
-    console = None
-    if plan.args.console is not None:
-        console_tap = None
-        if plan.args.layout == "compose":
-            # the console reads the state topics from shared memory, not over DDS (no remote reader on them
-            # for the control process to serve: docs/console.md, "What it costs the loop")
-            from lff_bringup.bag.tap import TapRing
-
-            console_tap = state.extra["console_tap"] = TapRing(capacity=CONSOLE_TAP_BYTES, only=CONSOLE_TAP_TOPICS)
-        console = start_console(plan.args.console, ros_args=plan.ros_args,
-                                tap=str(console_tap.path) if console_tap is not None else None)
     log(f"{plan.args.mode} / {plan.args.layout} / method {plan.method[0]}/{plan.method[1]} / nodes "
         f"{', '.join(n.name for n in plan.nodes)}" + (f" / recording to {plan.args.record}" if plan.args.record else ""))
     if plan.args.check:
@@ -98,6 +87,20 @@ def main(argv: Sequence[str] | None = None) -> int:
         if code != EXIT_OK or plan.args.check_only or stop.is_set():
             return code
         log("bring-up check passed: closing the loop")
+    console = None
+    if plan.args.console is not None:  # (after a passed check: the check runs no node the console shows)
+        console_tap = None
+        if plan.args.layout == "compose":
+            # the console reads the state topics from shared memory, not over DDS (no remote reader on them
+            # for the control process to serve: docs/console.md, "Costs")
+            from lff_bringup.bag.tap import TapError, TapRing
+
+            try:
+                console_tap = state.extra["console_tap"] = TapRing(capacity=CONSOLE_TAP_BYTES, only=CONSOLE_TAP_TOPICS)
+            except TapError as exc:
+                log(f"WARNING: no tap for the console ({exc}): it reads the state topics over DDS")
+        console = start_console(plan.args.console, ros_args=plan.ros_args,
+                                tap=str(console_tap.path) if console_tap is not None else None)
     try:
         code = run_compose(state) if plan.args.layout == "compose" else run_isolate(state)  # isolate/split/groups
     finally:
