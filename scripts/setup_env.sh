@@ -244,7 +244,7 @@ WEB_DIR="$ROOT/src/lff_bringup/console/web"
 WEB_KEY="$(hash_of "npm" "$WEB_DIR/package.json" "$WEB_DIR/package-lock.json")"
 if ! stamp_ok console-web "$WEB_KEY" || [[ ! -f "$WEB_DIR/node_modules/uplot/dist/uPlot.iife.min.js" ]]; then
   if command -v npm >/dev/null 2>&1; then
-    log "npm ci (the console's uPlot) in ${WEB_DIR#"$ROOT"/}"
+    log "npm ci (the console's uPlot; the Foxglove client of its tests) in ${WEB_DIR#"$ROOT"/}"
     (cd "$WEB_DIR" && npm ci --no-audit --no-fund --loglevel=error >/dev/null) || die "npm ci in $WEB_DIR failed"
     stamp_set console-web "$WEB_KEY"
   else

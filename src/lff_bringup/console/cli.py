@@ -1,5 +1,6 @@
-"""``lff-console [--port 8080] [--host 127.0.0.1] [--token T] [--bag BAG] [--ros-args ...]``: the live
-console in the browser (docs/console.md)."""
+"""``lff-console [--port 8080] [--host 127.0.0.1] [--token T] [--bag BAG] [--foxglove PORT] [--ros-args ...]``:
+the live console in the browser, and for Foxglove users the same over the Foxglove WebSocket protocol
+(docs/console.md)."""
 
 from __future__ import annotations
 
@@ -35,6 +36,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--queue", type=int, default=60,
                    help="batches queued per browser before the oldest is dropped (default 60: 2 s at 30 Hz)")
     p.add_argument("--timeout", type=float, default=3.0, help="bound of each parameter / service call [s]")
+    p.add_argument("--foxglove", type=int, default=None, metavar="PORT",
+                   help="also serve the live data, parameters and services over the Foxglove WebSocket protocol "
+                        "on PORT (ws://HOST:PORT, 0 = any free port; live mode only: Foxglove opens a bag's "
+                        ".mcap itself)")
     p.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: the environment's)")
     return p
 
@@ -57,6 +62,10 @@ def main(args: Sequence[str] | None = None) -> int:
         parser.error("--batch-hz must be within 1 .. 200")
     if a.queue < 1:
         parser.error("--queue must be >= 1")
+    if a.foxglove is not None and not 0 <= a.foxglove <= 65535:
+        parser.error(f"--foxglove {a.foxglove}: must be 0 .. 65535")
+    if a.foxglove is not None and a.bag:
+        parser.error("--foxglove serves the live graph only; open the bag's .mcap file in Foxglove itself")
     token = secrets.token_urlsafe(12) if a.token == "auto" else a.token
     if a.host not in LOCAL_HOSTS:
         print(f"lff-console: WARNING: listening on {a.host}: anyone who can reach this address can stop and "
@@ -81,6 +90,21 @@ def main(args: Sequence[str] | None = None) -> int:
     except ConsoleSetupError as exc:
         print(f"lff-console: {exc}", file=sys.stderr)
         return 2
+    bridge = None
+    if a.foxglove is not None:
+        from .foxglove_bridge import FoxgloveBridge, FoxgloveBridgeError, lff_schemas
+        from .ros_io import TOPIC_TYPES
+
+        try:
+            bridge = FoxgloveBridge(source, lff_schemas(TOPIC_TYPES), host=a.host, port=a.foxglove, timeout=a.timeout + 2.0)
+            bridge.start()
+        except FoxgloveBridgeError as exc:
+            print(f"lff-console: {exc}", file=sys.stderr)
+            return 2
+        if token:
+            print("lff-console: WARNING: --token does not guard the Foxglove port (the protocol has no token)",
+                  file=sys.stderr, flush=True)
+        print(f"lff-console: Foxglove WebSocket on {bridge.url}", flush=True)
 
     async def serve() -> None:
         stop = asyncio.Event()
@@ -102,6 +126,9 @@ def main(args: Sequence[str] | None = None) -> int:
     except RuntimeError as exc:  # the ROS side could not start (no rclpy, no lff_interfaces, bad --ros-args)
         print(f"lff-console: {exc}", file=sys.stderr)
         return 1
+    finally:
+        if bridge is not None:
+            bridge.stop()
     return 0
 
 

@@ -22,12 +22,14 @@ from typing import Any
 
 from ..bringup import graph as G
 from .protocol import ParamDesc
-from .streams import MASTER, SLAVE, TARGET
+from .streams import CHANNEL_STATS_TYPE, MASTER, SLAVE, STREAM_TYPES, TARGET
 
-__all__ = ["ESTOP_NODES", "LFF_NODES", "ControlThread", "StateReader", "param_desc"]
+__all__ = ["ESTOP_NODES", "LFF_NODES", "TOPIC_TYPES", "ControlThread", "StateReader", "param_desc"]
 
 STATE_TOPICS = {MASTER: G.T_MASTER_STATE, SLAVE: G.T_SLAVE_STATE, TARGET: G.T_TARGET}
 T_CHANNEL_STATS = "/lff/channel/stats"
+TOPIC_TYPES = {**{STATE_TOPICS[s]: STREAM_TYPES[s] for s in (MASTER, SLAVE, TARGET)}, T_CHANNEL_STATS: CHANNEL_STATS_TYPE}
+"""The serialized topics the console hands its sample listeners (the Foxglove channels), with their types."""
 T_ESTOP = "/lff/estop"
 LFF_NODES = (*G.NODES, G.RECORDER.name)
 ESTOP_NODES = ("master_controller", "slave")  # the nodes with ~/estop and ~/reset (EstopInterface)

@@ -29,7 +29,17 @@ from .protocol import (
     check_value,
     parse_client_message,
 )
-from .streams import MASTER, SLAVE, TARGET, Batcher, StreamDecoder, channel_summary
+from .ros_io import STATE_TOPICS, T_CHANNEL_STATS
+from .streams import (
+    CHANNEL_STATS_TYPE,
+    MASTER,
+    SLAVE,
+    STREAM_TYPES,
+    TARGET,
+    Batcher,
+    StreamDecoder,
+    channel_summary,
+)
 
 __all__ = ["UPLOT_DIR", "WEB_DIR", "ConsoleServer", "ConsoleSetupError", "LiveSource"]
 
@@ -58,9 +68,20 @@ class LiveSource:
         self.control = ControlThread(lambda m: self._deliver(m), ros_args, domain_id=domain_id, timeout=timeout)
         self.channel: dict[str, Any] = {}
         self.channel_t = math.nan
+        # hooks of other ways in (the Foxglove bridge): every serialized sample as collect() drains it,
+        # ``f(topic, type name, [bytes], header stamps [s] or None)``, and every control-thread message
+        self.sample_listeners: list[Callable[[str, str, list[bytes], Any], None]] = []
+        self.message_listeners: list[Callable[[dict[str, Any]], None]] = []
 
     def start(self, deliver: Callable[[dict[str, Any]], None]) -> None:
-        self._deliver = deliver
+        listeners = self.message_listeners
+
+        def fan_out(message: dict[str, Any]) -> None:
+            deliver(message)
+            for listener in list(listeners):
+                listener(message)
+
+        self._deliver = fan_out
         self.data.start()
         self.control.start()
 
@@ -80,9 +101,13 @@ class LiveSource:
             if msgs:
                 t, fields, text = self.decoder.decode(stream, msgs)
                 batcher.add(stream, t, fields, text)
+                for listener in self.sample_listeners:
+                    listener(STATE_TOPICS[stream], STREAM_TYPES[stream], msgs, t)
         self.data.poll_estop()
         raw = self.data.channel_stats()
         if raw is not None:
+            for listener in self.sample_listeners:
+                listener(T_CHANNEL_STATS, CHANNEL_STATS_TYPE, [raw], None)
             try:
                 self.channel = channel_summary(self.decoder.channel_stats(raw))
                 self.channel_t = time.monotonic()
