@@ -263,7 +263,8 @@ class FoxgloveBridge:
                 self._warn(str(exc))
                 continue
             if not answer.get("ok", False):
-                self._warn(f"{p.name}: {answer.get('message', 'refused')}")
+                reason = str(answer.get("message") or "refused")
+                self._warn(reason if reason.startswith(node) else f"{node}: {reason}")
             if name in self.source.control.descs.get(node, {}):
                 out.append(self._param(node, name))
         return out
