@@ -5,9 +5,11 @@
 //   node test/foxglove_client.mjs WEB_DIR PORT PLAN_JSON
 //
 // PLAN_JSON: {"window_s": s, "subscribe": [topic...], "keep": {topic: n}, "get": [name...],
-//             "sets": [{"name", "value"}...], "calls": [service name...], "timeout_s": s}
+//             "await_update": {"name", "value"}, "sets": [{"name", "value"}...], "calls": [service name...],
+//             "timeout_s": s}
 // It connects (subprotocol foxglove.sdk.v1, the one foxglove-sdk 0.30 accepts), records the advertised channels
-// and services, subscribes to the plan's topics and counts every message for window_s, keeps the first n
+// and services, subscribes to the plan's topics and to updates of the `get` parameters, prints "counting" on stderr
+// and counts every message for window_s, waits for the `await_update` value to be pushed, keeps the first n
 // payloads (hex) of each topic of `keep`, gets all parameters and the plan's names, sets each of `sets` (one at a
 // time, waiting for the reply), calls each service of `calls` with an empty std_srvs/Trigger request (CDR), and
 // prints one JSON report on stdout. Exit 1 with {"error": ...} on a timeout or a closed connection.
@@ -91,16 +93,22 @@ async function main() {
       if (Object.keys(report.first_ms).length) { clearInterval(poll); clearTimeout(timer); resolve(); }
     }, 10);
   });
+  if ((plan.get ?? []).length) client.subscribeParameterUpdates(plan.get);
   counting = true;
+  process.stderr.write("counting\n");  // the test may change a parameter elsewhere now
   const w0 = Date.now();
   await new Promise((r) => setTimeout(r, (plan.window_s ?? 2) * 1000));
   counting = false;
   report.window_s = (Date.now() - w0) / 1000;
 
+  const upd = plan.await_update;  // a change made elsewhere, pushed to this subscriber
+  if (upd && !report.param_updates.some((p) => p.name === upd.name && p.value === upd.value)) {
+    await waitFor(`update of ${upd.name}`, (k, ev) => k === "parameterValues" && ev.id === undefined
+                  && ev.parameters.some((p) => p.name === upd.name && p.value === upd.value));
+  }
   client.getParameters([], "all");
   report.params_all = (await waitFor("all parameters", (k, ev) => k === "parameterValues" && ev.id === "all")).parameters;
   if ((plan.get ?? []).length) {
-    client.subscribeParameterUpdates(plan.get);
     client.getParameters(plan.get, "get");
     report.params_get = (await waitFor("parameters", (k, ev) => k === "parameterValues" && ev.id === "get")).parameters;
   }

@@ -71,7 +71,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     log(f"scheduling: SCHED_FIFO {plan.rt_priority} for the control threads, the DDS receive and event threads one below, "
         "the other threads SCHED_OTHER "
         f"({plan.rt_reason})" if plan.rt_priority else f"scheduling: normal (SCHED_OTHER) ({plan.rt_reason})")
-    console = start_console(plan.args.console, ros_args=plan.ros_args) if plan.args.console is not None else None
+    console = (start_console(plan.args.console, ros_args=plan.ros_args, foxglove=getattr(plan.args, "console_foxglove", None))
+               if plan.args.console is not None else None)
     stop = StopFlag()
     state = RunState(plan, stop)
     log(f"{plan.args.mode} / {plan.args.layout} / method {plan.method[0]}/{plan.method[1]} / nodes "

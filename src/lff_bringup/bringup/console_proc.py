@@ -1,4 +1,4 @@
-"""``lff-bringup --console [PORT]``: lff-console beside the graph, as its own process (it must never share
+"""``lff-bringup --console [PORT] [--console-foxglove PORT]``: lff-console beside the graph, as its own process (it must never share
 the control loop's GIL), started before the nodes and stopped after them.
 
 The console is started as ``python -m lff_bringup.console`` (bringup does not import it: docs/architecture.md,
@@ -32,12 +32,16 @@ def _demote() -> None:  # runs in the child before exec
         pass
 
 
-def start_console(port: int, *, ros_args: Sequence[str] = (), host: str = "127.0.0.1") -> subprocess.Popen[bytes]:
+def start_console(port: int, *, ros_args: Sequence[str] = (), host: str = "127.0.0.1",
+                  foxglove: int | None = None) -> subprocess.Popen[bytes]:
     cmd = [sys.executable, "-m", "lff_bringup.console", "--port", str(port), "--host", host]
+    if foxglove is not None:
+        cmd += ["--foxglove", str(foxglove)]
     if ros_args:
         cmd += ["--ros-args", *ros_args]
     proc = subprocess.Popen(cmd, preexec_fn=_demote, start_new_session=True)  # noqa: PLW1509 - no threads yet
-    log(f"lff-console started (pid {proc.pid}) on http://{host}:{port}/")
+    log(f"lff-console started (pid {proc.pid}) on http://{host}:{port}/"
+        + (f" and ws://{host}:{foxglove} (Foxglove)" if foxglove is not None else ""))
     return proc
 
 

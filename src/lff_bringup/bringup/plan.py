@@ -109,6 +109,9 @@ def parse_args(argv: Sequence[str] | None) -> tuple[argparse.Namespace, list[str
     p.add_argument("--console", type=int, nargs="?", const=8080, default=None, metavar="PORT",
                    help="also start lff-console (the live console in the browser) on PORT (default 8080), as its "
                         "own process on localhost (docs/console.md)")
+    p.add_argument("--console-foxglove", type=int, default=None, metavar="PORT",
+                   help="the console also serves the Foxglove WebSocket protocol on PORT (lff-console --foxglove; "
+                        "implies --console)")
     chk = p.add_argument_group("bring-up check (--mode hardware; docs/hardware.md)")
     chk.add_argument("--check", action="store_true",
                      help="before the loop closes, check the live drivers step by step (inputs, frames/stamps, F/T "
@@ -130,6 +133,11 @@ def parse_args(argv: Sequence[str] | None) -> tuple[argparse.Namespace, list[str
     a = p.parse_args(argv)
     if a.console is not None and not 0 <= a.console <= 65535:
         p.error(f"--console {a.console}: the port must be 0 .. 65535")
+    if a.console_foxglove is not None:
+        if not 0 <= a.console_foxglove <= 65535:
+            p.error(f"--console-foxglove {a.console_foxglove}: the port must be 0 .. 65535")
+        if a.console is None:
+            a.console = 8080
     return a, ros_args
 
 
