@@ -26,9 +26,12 @@ const timeoutMs = (plan.timeout_s ?? 20) * 1000;
 const report = { server_info: null, channels: [], services: [], counts: {}, first_ms: {}, kept: {}, window_s: 0,
                  params_all: [], params_get: [], sets: [], calls: [], status: [], param_updates: [] };
 
+// a piped stdout is written asynchronously: exit only once the report is flushed
+function finish(obj, code) {
+  process.stdout.write(JSON.stringify(obj) + "\n", () => process.exit(code));
+}
 function fail(message) {
-  process.stdout.write(JSON.stringify({ error: message, report }) + "\n");
-  process.exit(1);
+  finish({ error: message, report }, 1);
 }
 
 const ws = new WebSocket(`ws://127.0.0.1:${port}`, ["foxglove.sdk.v1", FoxgloveClient.SUPPORTED_SUBPROTOCOL]);
@@ -133,9 +136,8 @@ async function main() {
   }
   // parameter updates pushed to this subscriber arrive asynchronously: give them a moment
   await new Promise((r) => setTimeout(r, 500));
-  process.stdout.write(JSON.stringify(report) + "\n");
   client.close();
-  process.exit(0);
+  finish(report, 0);
 }
 
 main().catch((e) => fail(String(e?.message ?? e)));

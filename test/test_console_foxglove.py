@@ -175,13 +175,18 @@ class Rig:
                 if line.strip() == "counting" and on_counting is not None:
                     on_counting()
 
-        reader = threading.Thread(target=read_stderr, daemon=True)
-        reader.start()
+        chunks: list[str] = []
+        readers = [threading.Thread(target=read_stderr, daemon=True),
+                   threading.Thread(target=lambda: chunks.append(proc.stdout.read()), daemon=True)]
+        for r in readers:
+            r.start()
         try:
-            out, _ = proc.communicate(timeout=timeout_s)
+            proc.wait(timeout=timeout_s)
         finally:
             _stop(proc, signal.SIGKILL)
-        reader.join(timeout=60.0)
+        for r in readers:
+            r.join(timeout=60.0)
+        out = "".join(chunks)
         assert out.strip(), f"no report from the client (exit {proc.returncode}): {err[-20:]}\n" + "\n".join(self.lines[-20:])
         report = json.loads(out.strip().splitlines()[-1])
         assert "error" not in report, (report["error"], err[-20:], self.lines[-20:])
