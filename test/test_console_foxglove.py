@@ -14,6 +14,7 @@ stop and restart the master (seen in MasterState).
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import shutil
@@ -38,7 +39,11 @@ from rclpy.context import Context  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.serialization import deserialize_message  # noqa: E402
 
-from lff_bringup.console.foxglove_bridge import SERVICE_PREFIX, decode_trigger_response, lff_schemas  # noqa: E402
+from lff_bringup.console.foxglove_bridge import (  # noqa: E402
+    SERVICE_PREFIX,
+    decode_trigger_response,
+    lff_schemas,
+)
 from lff_bringup.console.ros_io import TOPIC_TYPES  # noqa: E402
 from lff_bringup.console.server import UPLOT_DIR, WEB_DIR  # noqa: E402
 from lff_common.qos import RECORDER_SUB_QOS  # noqa: E402
@@ -246,7 +251,7 @@ def test_lists_the_lff_channels_and_sends_every_master_state(rig: Rig) -> None:
     assert len(kept) > 0.9 * 1000 * window, len(kept)
     msgs = [deserialize_message(bytes.fromhex(k["hex"]), lff_msgs.MasterState) for k in kept]
     seqs = [int(m.seq) for m in msgs]
-    assert seqs == list(range(seqs[0], seqs[0] + len(seqs))), [b - a for a, b in zip(seqs, seqs[1:]) if b - a != 1][:10]
+    assert seqs == list(range(seqs[0], seqs[0] + len(seqs))), [b - a for a, b in itertools.pairwise(seqs) if b - a != 1][:10]
     assert {m.state for m in msgs} == {"active"}
     for k, m in zip(kept, msgs):
         stamp_ns = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec

@@ -173,7 +173,14 @@ class FoxgloveBridge:
     # -- life ------------------------------------------------------------------------------------------
     def start(self) -> None:
         import foxglove
-        from foxglove import Capability, Context, MessageSchema, Schema, Service, ServiceSchema
+        from foxglove import (
+            Capability,
+            Context,
+            MessageSchema,
+            Schema,
+            Service,
+            ServiceSchema,
+        )
 
         self.context = Context()
         for topic, (type_name, text) in self.schemas.items():
