@@ -12,11 +12,14 @@ What it holds:
 - ``ros_io``: the two ROS threads of the console process (raw subscriptions of the state topics on
   their own context and executor; parameters, e-stop/reset/start services through
   :class:`lff_bringup.params.client.ParamSession`);
+- ``foxglove_bridge`` (ROS-free): ``--foxglove PORT``, the same data (the serialized samples, ros2msg schemas,
+  CDR), parameters and e-stop/reset/start services over the Foxglove WebSocket protocol (foxglove-sdk), fed by
+  the live source's sample and message hooks;
 - ``server``: the aiohttp server (one page, its static files, uPlot from the npm package installed by
   ``make setup``, one WebSocket) and ``cli`` (``main()``);
 - ``web/``: the page (HTML, JS, CSS) and its ``package.json`` / ``package-lock.json``.
 
 What it may import: ``lff_bringup.params`` (the parameter client), ``lff_bringup.bag`` (reader, message
-definitions), ``lff_bringup.bringup.graph`` (node and topic names), ``lff_common`` and ROS. Nothing in the
-control path imports it: ``lff-bringup --console`` starts it as a subprocess.
+definitions), ``lff_bringup.bringup.graph`` (node and topic names), ``lff_common``, ROS and ``foxglove``
+(foxglove-sdk). Nothing in the control path imports it: ``lff-bringup --console`` starts it as a subprocess.
 """
