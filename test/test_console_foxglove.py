@@ -9,7 +9,8 @@ their ros2msg schemas (the bag writer's definitions) and CDR encoding; the clien
 time; the parameters are listed as ``/node.param``, a get gives the node's value, a set changes the node
 (read back with the parameter services), out-of-range, read-only and unknown ones are refused with the reason
 and change nothing, a change made elsewhere reaches the subscribed client; the e-stop and reset services
-stop and restart the master (seen in MasterState).
+stop and restart the master (seen in MasterState). ``lff-bringup --console-foxglove PORT`` serves the same
+beside the graph and stops it with the graph.
 """
 
 from __future__ import annotations
@@ -164,7 +165,7 @@ def _stop(proc: subprocess.Popen, sig: int = signal.SIGINT) -> None:
 
 
 class Rig:
-    def __init__(self, console: subprocess.Popen, fox_port: int, probe: Probe, lines: list[str]) -> None:
+    def __init__(self, console: subprocess.Popen, fox_port: int, probe: Probe | None, lines: list[str]) -> None:
         self.console, self.fox_port, self.probe, self.lines = console, fox_port, probe, lines
 
     def client(self, plan: dict[str, Any], on_counting: Callable[[], None] | None = None,
@@ -197,6 +198,28 @@ class Rig:
         assert "error" not in report, (report["error"], err[-20:], self.lines[-20:])
         assert proc.returncode == 0, err[-20:]
         return report
+
+
+def test_bringup_console_foxglove_serves_foxglove_beside_the_graph(tmp_path: Path) -> None:
+    """``lff-bringup --console-foxglove PORT`` (first in the module: before the rig's graph is up)."""
+    fox_port = _free_port()
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "lff_bringup.bringup", "--duration", "12", "--no-metrics", "--quiet",
+         "--summary", str(tmp_path / "summary.json"), "--console", str(_free_port()),
+         "--console-foxglove", str(fox_port)],
+        env=_env(), cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    lines: list[str] = []
+    threading.Thread(target=lambda: lines.extend(x.rstrip() for x in proc.stdout), daemon=True).start()
+    try:
+        assert until(lambda: any("Foxglove WebSocket on" in x for x in lines), 60.0), "\n".join(lines[-30:])
+        report = Rig(proc, fox_port, None, lines).client({"window_s": 0.5, "subscribe": ["/lff/master/state"]})
+        assert report["counts"].get("/lff/master/state", 0) > 0, report["counts"]
+        assert proc.wait(timeout=90) == 0, "\n".join(lines[-30:])
+        assert any(f"and ws://127.0.0.1:{fox_port} (Foxglove)" in x for x in lines), "\n".join(lines[-30:])
+    finally:
+        _stop(proc)
+    with pytest.raises(OSError):  # the console, and its Foxglove server, stopped with the graph
+        socket.create_connection(("127.0.0.1", fox_port), timeout=2).close()
 
 
 @pytest.fixture(scope="module")
