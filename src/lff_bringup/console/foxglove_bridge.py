@@ -244,10 +244,10 @@ class FoxgloveBridge:
         return Parameter(join_name(node, name), value=value, type=kind)
 
     def get_parameters(self, names: Sequence[str]) -> list[Any]:
-        descs = self.source.control.descs
+        descs = dict(self.source.control.descs)  # a copy: the control thread adds and drops nodes
         wanted: list[tuple[str, str]] = []
         if not names:
-            wanted = [(n, p) for n in sorted(descs) for p in sorted(descs[n])]
+            wanted = [(n, p) for n in sorted(descs) for p in sorted(descs.get(n, {}))]
         else:
             for full in names:
                 try:
