@@ -59,11 +59,12 @@ class LiveSource:
 
     mode = "live"
 
-    def __init__(self, ros_args: list[str], *, domain_id: int | None = None, timeout: float = 3.0) -> None:
+    def __init__(self, ros_args: list[str], *, domain_id: int | None = None, timeout: float = 3.0,
+                 tap: str | None = None) -> None:
         from .ros_io import ControlThread, StateReader
 
         self.decoder = StreamDecoder()
-        self.data = StateReader(ros_args, domain_id=domain_id)
+        self.data = StateReader(ros_args, domain_id=domain_id, tap=tap)
         self._deliver: Callable[[dict[str, Any]], None] = lambda m: None
         self.control = ControlThread(lambda m: self._deliver(m), ros_args, domain_id=domain_id, timeout=timeout)
         self.channel: dict[str, Any] = {}
@@ -72,6 +73,11 @@ class LiveSource:
         # ``f(topic, type name, [bytes], header stamps [s] or None)``, and every control-thread message
         self.sample_listeners: list[Callable[[str, str, list[bytes], Any], None]] = []
         self.message_listeners: list[Callable[[dict[str, Any]], None]] = []
+
+    @property
+    def data_source(self) -> str:
+        """Where the state samples come from: ``tap PATH`` (``lff-bringup --console``) or ``dds``."""
+        return self.data.source
 
     def start(self, deliver: Callable[[dict[str, Any]], None]) -> None:
         listeners = self.message_listeners
@@ -223,7 +229,8 @@ class ConsoleServer:
         if not self._authorised(request):
             raise web.HTTPForbidden()
         return web.json_response({
-            "mode": self.source.mode, "pid": os.getpid(), "frames": self.frames, "frame_bytes": self.frame_bytes,
+            "mode": self.source.mode, "source": getattr(self.source, "data_source", self.source.mode),
+            "pid": os.getpid(), "frames": self.frames, "frame_bytes": self.frame_bytes,
             "tick_cpu_s": self.tick_cpu_s,
             "clients": [{"peer": list(c.peer or ()), "queued": len(c.queue), "queued_bytes": c.queue.bytes,
                          "dropped": c.queue.dropped}
