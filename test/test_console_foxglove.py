@@ -102,7 +102,7 @@ def until(pred: Callable[[], object], timeout_s: float, step: float = 0.05) -> o
 
 def lff_param(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run([sys.executable, "-m", "lff_bringup.params.cli", "--timeout", "10", *args],
-                          env=_env(), capture_output=True, text=True, timeout=40)
+                          env=_env(), capture_output=True, text=True, timeout=40, check=False)
 
 
 def param_value(node: str, name: str) -> float:

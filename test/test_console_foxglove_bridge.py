@@ -10,6 +10,7 @@ The live test (test_console_foxglove.py) runs the same client against the real g
 
 from __future__ import annotations
 
+import itertools
 import json
 import shutil
 import struct
@@ -184,7 +185,7 @@ def test_channel_samples_and_log_times(bridge) -> None:
     for k, s in zip(kept, seqs):
         assert bytes.fromhex(k["hex"]) == _cdr(s, 0.5 * s)
     t = [int(k["timestamp"]) for k in kept]
-    steps = {round((b2 - a) / 1e3) for a, b2 in zip(t, t[1:])}
+    steps = {round((b2 - a) / 1e3) for a, b2 in itertools.pairwise(t)}
     assert steps == {1000}, steps  # the header stamps (1 ms apart) as log time [ns], within 1 us
     assert report["counts"][TOPIC] / report["window_s"] > 800
 
