@@ -100,7 +100,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             except TapError as exc:
                 log(f"WARNING: no tap for the console ({exc}): it reads the state topics over DDS")
         console = start_console(plan.args.console, ros_args=plan.ros_args,
-                                tap=str(console_tap.path) if console_tap is not None else None)
+                                tap=str(console_tap.path) if console_tap is not None else None,
+                                foxglove=getattr(plan.args, "console_foxglove", None))
     try:
         code = run_compose(state) if plan.args.layout == "compose" else run_isolate(state)  # isolate/split/groups
     finally:
