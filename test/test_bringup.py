@@ -566,3 +566,24 @@ def test_rt_priority_auto_composed_says_what_ran(run, tmp_path: Path) -> None:
     assert all(t["policy"] == "SCHED_OTHER" for t in dds if t not in receive), dds
     assert rt["control_thread"]["receive_threads"] == len(receive)
     assert "SCHED_FIFO 50 for the control threads" in b.stdout
+
+
+@needs_nodes
+def test_rt_priority_auto_isolated_fits_the_cores(run, tmp_path: Path) -> None:
+    """``auto`` with ``--isolate``: one real-time control process per core at most. Four isolated FIFO
+    processes on 2 cores took the kernel's whole RT budget (RT throttling) and starved DDS discovery, so
+    where the machine has fewer cores than the layout has processes, auto runs them at normal scheduling
+    and says why; with enough cores it is the compose rule (FIFO 50 where permitted)."""
+    from lff_common.realtime import rt_permitted, usable_cores
+
+    b = run("--isolate", "--duration", "2")
+    assert b.wait(90.0) == 0, b.stderr[-3000:]
+    rt = b.summary()["realtime"]
+    assert rt["requested"] == "auto"
+    if usable_cores() < 4:
+        assert rt["priority"] == 0, rt
+        assert f"4 real-time control processes on {usable_cores()} core(s)" in rt["reason"], rt["reason"]
+        assert "scheduling: normal (SCHED_OTHER)" in b.stderr
+    else:
+        assert rt["priority"] == (50 if rt_permitted(50)[0] else 0), rt
+    _assert_clean(b)

@@ -213,6 +213,13 @@ def _moving(rec: fi.Recorder) -> bool:
     return bool(data) and abs(parse_wrench_stamped(data[-1][1], 1)[2][0]) > 0.3
 
 
+def _probe_view(rec: fi.Recorder, b: fi.Bringup) -> str:
+    """What this test's probe had received, and the bringup's log: why a wait for the running graph failed."""
+    b.snapshot()
+    counts = {t: rec.count(t) for t in rec.data}
+    return f"probe counts {counts}, load {os.getloadavg()[0]:.1f}; bringup:\n{b.stderr[-3000:]}"
+
+
 def rec_last(data: list[tuple[int, bytes]], cls: Any) -> Any:
     from rclpy.serialization import deserialize_message
 
@@ -691,13 +698,16 @@ def test_killed_slave_in_one_isolated_bringup_leaves_a_faded_command(ros, bringu
     last tick and publishes an exact zero, while the device sim still applies it; then the rest."""
     ctx, ex = ros
     logs = tmp_path / "node_logs"
-    b = bringups("isolate_one", "--isolate", "--duration", "40", "--no-metrics", "--log-dir", str(logs), *RT)
+    # --rt-priority auto, not RT: four isolated real-time processes on 2 cores took the kernel's whole RT
+    # budget; this probe and bringup's discovery were starved (68 targets in 30 s, peers not matched), the
+    # run never got going in 4 of 5 tries. auto runs them real time only where they fit the cores.
+    b = bringups("isolate_one", "--isolate", "--duration", "40", "--no-metrics", "--log-dir", str(logs))
     rec = fi.Recorder(ctx, {fi.T_CMD: WrenchStamped, fi.T_MASTER_STATE: MasterState, fi.T_SLAVE_STATE: SlaveState,
                             fi.T_FROM_SLAVE_COUPLING: WrenchStamped, fi.T_TARGET: OperatorTarget})
     ex.add_node(rec.node)
     try:
         _wait_line(b, ex, "running", 60.0)
-        assert fi.spin_until(ex, lambda: rec.count(fi.T_TARGET) > 2500 and _moving(rec), 30.0)
+        assert fi.spin_until(ex, lambda: rec.count(fi.T_TARGET) > 2500 and _moving(rec), 30.0), _probe_view(rec, b)
         pid = b.child_pid("slave")
         master_pid = b.child_pid("master_controller")
         device_pid = b.child_pid("master_device_sim")

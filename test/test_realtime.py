@@ -138,3 +138,24 @@ def test_rt_throttling_reads_the_kernel_budget() -> None:
     if b["period_us"] is not None:  # Linux
         assert b["period_us"] > 0
         assert b["share"] is None or 0.0 <= b["share"] <= 1.0
+
+
+@pytest.mark.parametrize("processes, cores, over", [
+    (1, 1, False), (1, 2, False), (2, 2, False), (3, 2, True), (4, 2, True), (4, 4, False), (5, 4, True)])
+def test_rt_overcommitted_when_control_processes_outnumber_the_cores(processes: int, cores: int, over: bool) -> None:
+    why = R.rt_overcommitted(processes, cores)
+    assert (why is not None) is over
+    if over:
+        assert f"{processes} real-time control processes on {cores} core(s)" in why and "RT throttling" in why
+
+
+def test_rt_overcommitted_defaults_to_this_process_affinity() -> None:
+    n = R.usable_cores()
+    assert n == len(os.sched_getaffinity(0))
+    assert R.rt_overcommitted(n) is None and R.rt_overcommitted(n + 1) is not None
+
+
+@pytest.mark.parametrize("processes, cores", [(0, 2), (-1, 2), (1, 0)])
+def test_rt_overcommitted_rejects_nonsense(processes: int, cores: int) -> None:
+    with pytest.raises(ValueError):
+        R.rt_overcommitted(processes, cores)

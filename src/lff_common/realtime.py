@@ -20,6 +20,13 @@ How real-time Linux wants it, and what was measured here (issue 15, docs/bringup
   ticks and uses 0.7-0.8 of one core, below the limit but not far from it on a loaded machine, where the
   same work takes longer; :func:`rt_throttling` reads the limit so the summary records the budget a
   run had.
+- One real-time control process per core at most: each 1 kHz Python process spins its own executor and
+  DDS stack (0.45-0.6 of a core each here), so four isolated real-time processes on 2 cores asked for
+  1.9 cores, the whole budget: RT throttling activated, the loops fell to 880 Hz with 50 ms stalls, and
+  every SCHED_OTHER thread (DDS discovery, bringup's supervisor, a probe) was left 5 % of the machine
+  (peers not matched within 30 s; a probe saw 68 samples in 30 s). The same layout at normal scheduling
+  ran and matched. :func:`rt_overcommitted` says when a layout would do that, so ``--rt-priority auto``
+  falls back to normal scheduling.
 """
 
 from __future__ import annotations
@@ -38,6 +45,7 @@ __all__ = [
     "reset_child_scheduling",
     "reset_inherited_realtime",
     "rt_permitted",
+    "rt_overcommitted",
     "rt_throttling",
     "thread_policies",
 ]
@@ -147,6 +155,30 @@ def reset_inherited_realtime() -> str | None:
     except OSError:
         return None
     return was
+
+
+def usable_cores() -> int:
+    """The CPUs this process may run on (its affinity mask, not the machine's count)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
+
+
+def rt_overcommitted(processes: int, cores: int | None = None) -> str | None:
+    """Why ``processes`` real-time control processes would overcommit ``cores`` CPUs (default: this
+    process's affinity), or None when they fit. Each is a 1 kHz loop that never sleeps long; more of them
+    than cores takes the kernel's whole real-time budget and starves every normal thread (module
+    docstring: measured with four isolated processes on 2 cores)."""
+    if processes < 1:
+        raise ValueError(f"processes {processes}: must be >= 1")
+    n = usable_cores() if cores is None else int(cores)
+    if n < 1:
+        raise ValueError(f"cores {cores}: must be >= 1")
+    if processes <= n:
+        return None
+    return (f"{processes} real-time control processes on {n} core(s): their loops would take the kernel's "
+            "whole real-time budget (RT throttling) and starve DDS discovery and every normal thread")
 
 
 def rt_throttling() -> dict[str, Any]:

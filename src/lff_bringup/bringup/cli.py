@@ -29,7 +29,7 @@ import os
 import sys
 from collections.abc import Sequence
 
-from lff_common.realtime import DEFAULT_RT_PRIORITY, reset_inherited_realtime, rt_permitted
+from lff_common.realtime import DEFAULT_RT_PRIORITY, reset_inherited_realtime, rt_overcommitted, rt_permitted
 
 from ..config import ConfigError
 from .compose import run_compose
@@ -57,8 +57,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     # Real time: only the control threads, set once the nodes exist (compose.py, graph.run_node); here only
     # whether the machine permits it. auto falls back to normal scheduling and says so.
     requested = plan.args.rt_priority
+    overcommit = rt_overcommitted(max(1, len(plan.groups)))  # compose: one process
     if requested == "auto":
         ok, why = rt_permitted(DEFAULT_RT_PRIORITY)
+        if ok and overcommit:
+            ok, why = False, f"{overcommit}; --rt-priority N to force it"
         plan.rt_priority, plan.rt_reason = (DEFAULT_RT_PRIORITY if ok else 0), f"auto: {why}"
     elif requested:
         ok, why = rt_permitted(int(requested))
@@ -66,6 +69,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"lff-bringup: error: --rt-priority {requested}: {why}", file=sys.stderr)
             return EXIT_CONFIG
         plan.rt_priority, plan.rt_reason = int(requested), f"--rt-priority {requested}"
+        if overcommit:
+            log(f"warning: --rt-priority {requested}: {overcommit} (--rt-priority auto would run them at normal "
+                "scheduling)")
     else:
         plan.rt_priority, plan.rt_reason = 0, "--rt-priority 0"
     log(f"scheduling: SCHED_FIFO {plan.rt_priority} for the control threads, the DDS receive and event threads one below, "

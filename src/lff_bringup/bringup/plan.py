@@ -96,7 +96,7 @@ def parse_args(argv: Sequence[str] | None) -> tuple[argparse.Namespace, list[str
                    help="SCHED_FIFO priority N (1..99) for the nodes' control threads only, set once the nodes "
                         "exist (the DDS receive and event threads one below, the other DDS threads SCHED_OTHER; needs root, "
                         "CAP_SYS_NICE or ulimit -r); 0 = normal scheduling; auto (default) = 50 where the machine "
-                        "permits it, else 0")
+                        "permits it and the layout has no more processes than cores, else 0")
     p.add_argument("--match-timeout", type=float, default=30.0, help="bound of the wait for all peers [s]")
     p.add_argument("--input-timeout", type=float, default=5.0, help="hardware: bound of the wait for each driver input [s]")
     p.add_argument("--no-metrics", action="store_true", help="do not collect traces (no RMSE in the summary)")
