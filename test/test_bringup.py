@@ -25,6 +25,8 @@ pytest.importorskip("rclpy")
 
 from lff_bringup.bringup.supervisor import descendants, group_members  # noqa: E402
 
+from live_helpers import DOMAIN_ID, child_env  # noqa: E402
+
 pytestmark = pytest.mark.ros
 
 
@@ -44,23 +46,8 @@ needs_nodes = pytest.mark.skipif(not _nodes_available(), reason="a node module o
 REPO = Path(__file__).resolve().parents[1]
 
 
-def _domain_id() -> int:
-    env = os.environ.get("ROS_DOMAIN_ID", "")
-    if env.isdigit() and 1 <= int(env) <= 101:
-        return int(env)
-    return os.getpid() % 101 + 1
-
-
-DOMAIN_ID = _domain_id()
-
-
 def _env(**extra: str) -> dict[str, str]:
-    env = dict(os.environ)
-    env["ROS_DOMAIN_ID"] = str(DOMAIN_ID)
-    env["PYTHONUNBUFFERED"] = "1"
-    env.pop("LFF_BRINGUP_INJECT_FAULT", None)
-    env.update(extra)
-    return env
+    return child_env(DOMAIN_ID, drop=("LFF_BRINGUP_INJECT_FAULT",), **extra)
 
 
 class Bringup:

@@ -31,6 +31,8 @@ from rclpy.experimental import EventsExecutor  # noqa: E402
 
 from lff_common.qos import CONTROL_PUB_QOS, CONTROL_SUB_QOS, RELAY_SUB_QOS  # noqa: E402
 
+from live_helpers import DOMAIN_ID, child_env  # noqa: E402
+
 pytestmark = pytest.mark.ros
 
 REPO = Path(__file__).resolve().parents[1]
@@ -52,22 +54,8 @@ P99_MAX_EXTRA_S = 8.0e-3
 EARLY_TOL_S = 0.5e-3 + 0.05e-3
 
 
-def _domain_id() -> int:
-    env = os.environ.get("ROS_DOMAIN_ID", "")
-    if env.isdigit() and 1 <= int(env) <= 101:
-        return int(env)
-    return os.getpid() % 101 + 1
-
-
-DOMAIN_ID = _domain_id()
-
-
 def _child_env() -> dict[str, str]:
-    env = dict(os.environ)
-    env["ROS_DOMAIN_ID"] = str(DOMAIN_ID)
-    env["PYTHONPATH"] = os.pathsep.join([str(REPO / "src"), env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
-    env["PYTHONUNBUFFERED"] = "1"
-    return env
+    return child_env(DOMAIN_ID, src_path=True)
 
 
 def _start_node(log: Path, *ros_args: str) -> subprocess.Popen:

@@ -19,14 +19,13 @@ import json
 import os
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
 import threading
 import time
 import urllib.request
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -42,6 +41,10 @@ from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from lff_bringup.console.server import UPLOT_DIR  # noqa: E402
 from lff_common.qos import RECORDER_SUB_QOS  # noqa: E402
 
+import live_helpers as live  # noqa: E402
+from live_helpers import DOMAIN_ID, child_env, until  # noqa: E402
+from live_helpers import free_port as _free_port  # noqa: E402
+
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
@@ -53,43 +56,12 @@ if not (UPLOT_DIR / "uPlot.iife.min.js").is_file():
     pytest.skip("uPlot not installed (make setup runs npm ci)", allow_module_level=True)
 
 
-def _domain_id() -> int:
-    env = os.environ.get("ROS_DOMAIN_ID", "")
-    return int(env) if env.isdigit() and 1 <= int(env) <= 101 else os.getpid() % 101 + 1
-
-
-DOMAIN_ID = _domain_id()
-
-
 def _env() -> dict[str, str]:
-    env = dict(os.environ)
-    env["ROS_DOMAIN_ID"] = str(DOMAIN_ID)
-    env["PYTHONUNBUFFERED"] = "1"
-    return env
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def until(pred: Callable[[], object], timeout_s: float, step: float = 0.05) -> object:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        try:
-            got = pred()
-            if got:
-                return got
-        except Exception:  # noqa: BLE001 - not there yet (page loading, no sample yet)
-            pass
-        time.sleep(step)
-    return None
+    return child_env(DOMAIN_ID)
 
 
 def lff_param(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "lff_bringup.params.cli", "--timeout", "10", *args],
-                          env=_env(), capture_output=True, text=True, timeout=40)
+    return live.lff_param(*args, env=_env())
 
 
 def param_value(node: str, name: str) -> str:

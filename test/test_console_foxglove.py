@@ -24,7 +24,6 @@ import socket
 import subprocess
 import sys
 import threading
-import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
@@ -49,6 +48,9 @@ from lff_bringup.console.ros_io import TOPIC_TYPES  # noqa: E402
 from lff_bringup.console.server import UPLOT_DIR, WEB_DIR  # noqa: E402
 from lff_common.qos import RECORDER_SUB_QOS  # noqa: E402
 
+from live_helpers import DOMAIN_ID, child_env, until  # noqa: E402
+from live_helpers import free_port as _free_port  # noqa: E402
+
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 NODE = shutil.which("node")
@@ -66,38 +68,8 @@ ALPHA_MAX = "/master_controller.gain.alpha_max"
 STATE_TOPICS = ["/lff/master/state", "/lff/slave/state", "/lff/operator/target"]
 
 
-def _domain_id() -> int:
-    env = os.environ.get("ROS_DOMAIN_ID", "")
-    return int(env) if env.isdigit() and 1 <= int(env) <= 101 else os.getpid() % 101 + 1
-
-
-DOMAIN_ID = _domain_id()
-
-
 def _env() -> dict[str, str]:
-    env = dict(os.environ)
-    env["ROS_DOMAIN_ID"] = str(DOMAIN_ID)
-    env["PYTHONUNBUFFERED"] = "1"
-    return env
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def until(pred: Callable[[], object], timeout_s: float, step: float = 0.05) -> object:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        try:
-            got = pred()
-            if got:
-                return got
-        except Exception:  # noqa: BLE001 - not there yet
-            pass
-        time.sleep(step)
-    return None
+    return child_env(DOMAIN_ID)
 
 
 def lff_param(*args: str) -> subprocess.CompletedProcess[str]:

@@ -13,7 +13,6 @@ import asyncio
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -27,22 +26,14 @@ pytest.importorskip("rclpy")
 aiohttp = pytest.importorskip("aiohttp")
 
 from lff_bringup.console.protocol import unpack_batch  # noqa: E402
+from live_helpers import child_env, domain_id  # noqa: E402
+from live_helpers import free_port as _free_port  # noqa: E402
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 def _env() -> dict[str, str]:
-    env = dict(os.environ)
-    if not env.get("ROS_DOMAIN_ID", "").isdigit():
-        env["ROS_DOMAIN_ID"] = str(os.getpid() % 101 + 1)
-    env["PYTHONUNBUFFERED"] = "1"
-    return env
+    return child_env(domain_id())
 
 
 def _health(port: int) -> dict | None:

@@ -28,6 +28,8 @@ import pytest
 
 pytest.importorskip("rclpy")
 
+from live_helpers import DOMAIN_ID, child_env  # noqa: E402
+
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 REPO = Path(__file__).resolve().parents[1]
@@ -49,22 +51,8 @@ STANDIN_RT_PRIORITY = 40
 STANDIN_RT_BESIDE_GRAPH = 0
 
 
-def _domain_id() -> int:
-    env = os.environ.get("ROS_DOMAIN_ID", "")
-    if env.isdigit() and 1 <= int(env) <= 101:
-        return int(env)
-    return os.getpid() % 101 + 1
-
-
-DOMAIN_ID = _domain_id()
-
-
 def _env() -> dict[str, str]:
-    env = dict(os.environ)
-    env["ROS_DOMAIN_ID"] = str(DOMAIN_ID)
-    env["PYTHONUNBUFFERED"] = "1"
-    env.pop("LFF_BRINGUP_INJECT_FAULT", None)
-    return env
+    return child_env(DOMAIN_ID, drop=("LFF_BRINGUP_INJECT_FAULT",))
 
 
 class Procs:

@@ -28,27 +28,18 @@ from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 
 from lff_common.qos import CONTROL_SUB_QOS  # noqa: E402
 
+import live_helpers as live  # noqa: E402
+from live_helpers import DOMAIN_ID, child_env  # noqa: E402
+
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 
-def _domain_id() -> int:
-    env = os.environ.get("ROS_DOMAIN_ID", "")
-    return int(env) if env.isdigit() and 1 <= int(env) <= 101 else os.getpid() % 101 + 1
-
-
-DOMAIN_ID = _domain_id()
-
-
 def _env() -> dict[str, str]:
-    env = dict(os.environ)
-    env["ROS_DOMAIN_ID"] = str(DOMAIN_ID)
-    env["PYTHONUNBUFFERED"] = "1"
-    return env
+    return child_env(DOMAIN_ID)
 
 
 def lff_param(*args: str, timeout: float = 30.0) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "lff_bringup.params.cli", "--timeout", "10", *args],
-                          env=_env(), capture_output=True, text=True, timeout=timeout)
+    return live.lff_param(*args, env=_env(), timeout=timeout)
 
 
 class Observer:

@@ -32,19 +32,11 @@ from lff_channel.params import DEFAULT_TOPICS  # noqa: E402
 from lff_common.qos import CONTROL_PUB_QOS, CONTROL_SUB_QOS, LATCHED_QOS  # noqa: E402
 from lff_interfaces.msg import MasterState  # noqa: E402
 
+from live_helpers import DOMAIN_ID  # noqa: E402
+
 pytestmark = pytest.mark.ros
 
 REPO = Path(__file__).resolve().parents[1]
-
-
-def _domain_id() -> int:
-    env = os.environ.get("ROS_DOMAIN_ID", "")
-    if env.isdigit() and 1 <= int(env) <= 101:
-        return int(env)
-    return os.getpid() % 101 + 1
-
-
-DOMAIN_ID = _domain_id()
 
 
 def _remaps(direction: str) -> list[str]:

@@ -9,7 +9,6 @@ Every process started here is stopped here.
 
 from __future__ import annotations
 
-import os
 import signal
 import subprocess
 import sys
@@ -36,6 +35,8 @@ from std_msgs.msg import String  # noqa: E402
 from lff_bringup.bag import BagReader, bag_info, check_bag, read_metadata_yaml, recover  # noqa: E402
 from lff_common.qos import CONTROL_PUB_QOS  # noqa: E402
 
+from live_helpers import DOMAIN_ID, child_env  # noqa: E402
+
 lff_msgs = pytest.importorskip("lff_interfaces.msg")
 PortEnergy, MasterState = lff_msgs.PortEnergy, lff_msgs.MasterState
 
@@ -45,22 +46,8 @@ REPO = Path(__file__).resolve().parents[1]
 TARGET_SCRIPT = REPO / "test" / "param_target_node.py"
 
 
-def _domain_id() -> int:
-    env = os.environ.get("ROS_DOMAIN_ID", "")
-    if env.isdigit() and 1 <= int(env) <= 101:
-        return int(env)
-    return os.getpid() % 101 + 1
-
-
-DOMAIN_ID = _domain_id()
-
-
 def _child_env() -> dict[str, str]:
-    env = dict(os.environ)
-    env["ROS_DOMAIN_ID"] = str(DOMAIN_ID)
-    env["PYTHONPATH"] = os.pathsep.join([str(REPO / "src"), env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
-    env["PYTHONUNBUFFERED"] = "1"
-    return env
+    return child_env(DOMAIN_ID, src_path=True)
 
 
 def _start(cmd: list[str], log: Path) -> subprocess.Popen:

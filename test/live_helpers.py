@@ -1,0 +1,78 @@
+"""What the live tests (those that start ROS processes) share: the domain they run on, the environment of
+the processes they start, a free TCP port, a bounded wait, and ``lff-param`` as a subprocess.
+
+Every test module of one pytest process runs on the same domain (the runner's ``ROS_DOMAIN_ID``, else one
+from the pid), so two test runs on one machine do not see each other's nodes; the modules run one after
+the other, and each stops what it started. ``fault_injector.domain_id`` goes further (it probes for a
+domain no other node is on) for the tests that kill processes.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterable
+from pathlib import Path
+
+__all__ = ["DOMAIN_ID", "REPO", "child_env", "domain_id", "free_port", "lff_param", "until"]
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def domain_id() -> int:
+    """The runner's ``ROS_DOMAIN_ID`` when it is 1..101, else 1..101 from this process's pid."""
+    env = os.environ.get("ROS_DOMAIN_ID", "")
+    if env.isdigit() and 1 <= int(env) <= 101:
+        return int(env)
+    return os.getpid() % 101 + 1
+
+
+DOMAIN_ID = domain_id()
+
+
+def child_env(domain: int = DOMAIN_ID, *, src_path: bool = False, drop: Iterable[str] = (),
+              **extra: str) -> dict[str, str]:
+    """The environment of a started process: ``ROS_DOMAIN_ID``, unbuffered output, the repo's ``src/``
+    first on ``PYTHONPATH`` when ``src_path`` (a child that imports the working tree, not the install),
+    ``drop`` removed (e.g. a fault-injection switch of the runner's), then ``extra``."""
+    env = dict(os.environ)
+    env["ROS_DOMAIN_ID"] = str(domain)
+    env["PYTHONUNBUFFERED"] = "1"
+    if src_path:
+        env["PYTHONPATH"] = os.pathsep.join([str(REPO / "src"), env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
+    for key in drop:
+        env.pop(key, None)
+    env.update(extra)
+    return env
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that was free a moment ago (the server under test binds it next)."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def until(pred: Callable[[], object], timeout_s: float, step: float = 0.05) -> object:
+    """``pred()``'s first truthy value within ``timeout_s``, else None. An exception counts as not yet
+    (a page still loading, no sample yet)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        try:
+            got = pred()
+            if got:
+                return got
+        except Exception:  # noqa: BLE001 - not there yet
+            pass
+        time.sleep(step)
+    return None
+
+
+def lff_param(*args: str, env: dict[str, str] | None = None, timeout: float = 40.0) -> subprocess.CompletedProcess[str]:
+    """``lff-param ARGS`` (10 s service timeout) on this run's domain; its exit code, stdout and stderr."""
+    return subprocess.run([sys.executable, "-m", "lff_bringup.params.cli", "--timeout", "10", *args],
+                          env=env if env is not None else child_env(), capture_output=True, text=True,
+                          timeout=timeout)
