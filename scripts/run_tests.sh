@@ -17,7 +17,7 @@ export ROS_DOMAIN_ID
 echo "[test] ROS_DOMAIN_ID=$ROS_DOMAIN_ID"
 
 rc=0
-"$ROOT/scripts/venv_exec.sh" python -m pytest -q -p no:cacheprovider "$@" || rc=$?
+"$ROOT/scripts/venv_exec.sh" python -m pytest -q -p no:cacheprovider --durations=20 "$@" || rc=$?
 if [[ $rc -eq 5 ]]; then
   echo "[test] ERROR: pytest collected no tests (exit 5). A tree with no tests is a defect; failing." >&2
 fi

@@ -74,6 +74,50 @@ def test_synthetic_device_recovered(device: tuple[float, float, float]) -> None:
     assert any(s.use == "validation" for s in res.segments) and any(s.use == "fit" for s in res.segments)
 
 
+def _synthetic_late(mass: float, damping: float, coulomb: float, *, late: float, kmax: int = 4, bias: float = 0.5,
+                    noise: float = 0.2, v_s: float = 0.005, duration_s: float = 40.0, seed: int = 3) -> DeviceRecording:
+    """:func:`_synthetic` as the device sim records it when its ticks are late: a fraction ``late`` of the
+    rows spans 2..``kmax`` periods, integrated in one-period sub-steps with the command held and one
+    sample at the end (the force of the last sub-step), as ``master_device_sim`` does after skipped
+    timer periods."""
+    rng = np.random.default_rng(seed)
+    dt = 1e-3
+    n = int(duration_s / dt)
+    t = np.arange(n) * dt
+    target = 0.08 * np.sin(2 * np.pi * 0.3 * t) + 0.04 * np.sin(2 * np.pi * 0.9 * t + 1.0) + 0.02 * np.sin(2 * np.pi * 2.1 * t)
+    u_in = 1.5 * np.sin(2 * np.pi * 0.5 * t + 0.3) + 0.8 * np.sin(2 * np.pi * 1.7 * t)
+    rows: list[tuple[float, float, float, float, float]] = []
+    v = x = f_h = 0.0
+    k = 0
+    while k < n:
+        span = min(int(rng.integers(2, kmax + 1)) if rng.random() < late else 1, n - k)
+        t0, v0, u = t[k], v, u_in[k]
+        for j in range(span):
+            f_h = 200.0 * (target[k + j] - x) - 2.0 * v
+            v += (f_h + u - damping * v - coulomb * math.tanh(v / v_s)) / mass * dt
+            x += v * dt
+        rows.append((t0, v0, v, u, f_h + bias + rng.normal(0.0, noise)))
+        k += span
+    c = np.array(rows).T
+    return DeviceRecording(c[0], c[1], c[2], c[3], c[4], label="late ticks")
+
+
+@pytest.mark.parametrize("late", [0.12, 0.3])
+@pytest.mark.parametrize("device", DEVICES, ids=lambda d: f"M{d[0]}-B{d[1]}-Fc{d[2]}")
+def test_late_ticks_do_not_bias_the_fit(device: tuple[float, float, float], late: float) -> None:
+    """Rows that span several periods (a loaded machine: 12 % of the sim's ticks late, seen in CI) are put
+    on the uniform grid column by column at the times they describe; before, B of the 1.5 kg device came
+    out 9 % low at 12 % late rows and 14 % low at 30 %."""
+    mass, damping, coulomb = device
+    rec = _synthetic_late(mass, damping, coulomb, late=late)
+    assert np.mean(np.diff(rec.t) > 1.5e-3) > 0.5 * late  # the recording really has long rows
+    est = identify([rec]).estimates
+    assert est["mass_kg"].value == pytest.approx(mass, rel=0.02)
+    assert est["damping_Ns_m"].value == pytest.approx(damping, rel=0.05)
+    assert est["coulomb_N"].value == pytest.approx(coulomb, rel=0.10)
+    assert est["sensor_bias_N"].value == pytest.approx(0.5, abs=0.05)
+
+
 def test_noise_widens_the_interval() -> None:
     quiet = identify([_synthetic(4.0, 2.0, 2.0, noise=0.05)]).estimates["damping_Ns_m"]
     noisy = identify([_synthetic(4.0, 2.0, 2.0, noise=1.0)]).estimates["damping_Ns_m"]

@@ -351,10 +351,21 @@ def _prepare(rec: DeviceRecording, seg: Segment, opts: IdentifyOptions, dt: floa
     acc = (rec.v_next[sl] - rec.v[sl]) / np.where(t_step > 0, t_step, dt)
     y = rec.f_meas[sl] + rec.u[sl]
     v = rec.v[sl]
-    if np.max(np.abs(t_step - dt)) > 1e-3 * dt:  # late ticks: onto a uniform grid (a_k is the step's mean)
+    if np.max(np.abs(t_step - dt)) > 1e-3 * dt:
+        # late ticks: a row that spans k > 1 periods is k integration steps with the command held and one
+        # sample at the end (the device sim's sub-steps; a driver's lost samples). Onto a uniform grid, each
+        # column at the time it describes in a one-period row's convention (the step that starts at t):
+        # the velocity at the row's start, the force sensed in its last step, the mean acceleration at its
+        # steps' mean time, the held command over all of them. Interpolating them all on the row's start
+        # shifted the force by up to (k - 1) periods against the velocity: measured, B of a 1.5 kg / 0.5 N s/m
+        # device came out 9 % low with 12 % of rows 2-4 periods long (the same 6 % seen on a loaded machine).
         t = rec.t[sl]
-        grid = t[0] + dt * np.arange(max(2, int((t[-1] - t[0]) / dt) + 1))
-        y, acc, v = (np.interp(grid, t, c) for c in (y, acc, v))
+        t_end = t + t_step
+        grid = t[0] + dt * np.arange(max(2, int((t_end[-1] - t[0]) / dt)))
+        held = np.clip(np.searchsorted(t, grid, side="right") - 1, 0, t.size - 1)
+        y = np.interp(grid, t_end - dt, rec.f_meas[sl]) + rec.u[sl][held]
+        acc = np.interp(grid, 0.5 * (t + t_end - dt), acc)
+        v = np.interp(grid, t, v)
     fs = 1.0 / dt
     if opts.cutoff_hz >= 0.5 * fs:
         raise IdentificationError(f"cutoff_hz {opts.cutoff_hz:g} Hz must be below the Nyquist rate {0.5 * fs:g} Hz")
