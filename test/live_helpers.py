@@ -17,7 +17,8 @@ import time
 from collections.abc import Callable, Iterable
 from pathlib import Path
 
-__all__ = ["DOMAIN_ID", "REPO", "child_env", "domain_id", "free_port", "lff_param", "until"]
+__all__ = ["DOMAIN_ID", "LOOPS", "REPO", "STALL_MS", "child_env", "domain_id", "free_port", "lff_param", "starved_loops",
+           "until"]
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -76,3 +77,25 @@ def lff_param(*args: str, env: dict[str, str] | None = None, timeout: float = 40
     return subprocess.run([sys.executable, "-m", "lff_bringup.params.cli", "--timeout", "10", *args],
                           env=env if env is not None else child_env(), capture_output=True, text=True,
                           timeout=timeout)
+
+
+# The control loops of a run, and what "did not keep time" means for a test that compares a live run's
+# numbers with the offline lockstep: a loop under 900 Hz, with >= 10 % of its periods late, or with one
+# period over STALL_MS (a stall of the process). Such a run measures the machine, not the control law
+# (the timing targets are bench_graph.py's, against a floor measured in the same run): the tests report
+# it as an xfail with its numbers, as test_multihost does, and hold a run that kept time to the band.
+LOOPS = ("master_controller", "slave", "master_device_sim")
+STALL_MS = 100.0
+
+
+def starved_loops(summary: dict, stall_ms: float = STALL_MS) -> dict[str, tuple[int, float, float]]:
+    """The loops of a bringup ``summary.json`` that did not keep time: name -> (rate Hz, longest period
+    ms, late fraction)."""
+    out: dict[str, tuple[int, float, float]] = {}
+    for name in LOOPS:
+        node = (summary.get("nodes") or {}).get(name)
+        if not node or node.get("rate_hz") is None:
+            continue
+        if node["rate_hz"] < 900.0 or node["late_fraction"] >= 0.10 or node["period_ms_max"] > stall_ms:
+            out[name] = (round(node["rate_hz"]), round(node["period_ms_max"], 1), round(node["late_fraction"], 3))
+    return out

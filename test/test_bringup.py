@@ -25,7 +25,7 @@ pytest.importorskip("rclpy")
 
 from lff_bringup.bringup.supervisor import descendants, group_members  # noqa: E402
 
-from live_helpers import DOMAIN_ID, child_env  # noqa: E402
+from live_helpers import DOMAIN_ID, child_env, starved_loops  # noqa: E402
 
 pytestmark = pytest.mark.ros
 
@@ -286,9 +286,7 @@ def test_compose_sim_whole_trajectory_matches_lockstep(run, tmp_path: Path, arch
     # a starved run (the shared machine's, not the control law's: bench_graph.py judges timing against a floor
     # measured in the same run) cannot be held to the lockstep's band: reported as xfail with its numbers,
     # as test_multihost does; a run that kept time must match the band
-    starved = {name: (round(node["rate_hz"]), round(node["period_ms_max"], 1), round(node["late_fraction"], 3))
-               for name, node in loops.items()
-               if node["rate_hz"] < 900.0 or node["late_fraction"] >= 0.10 or node["period_ms_max"] > STALL_MS}
+    starved = starved_loops(s, STALL_MS)
     if starved:
         pytest.xfail(f"loops starved (rate Hz, longest period ms, late fraction): {starved}; RMSE free "
                      f"{m['rmse_free_N']:.2f} N, contact {m['rmse_contact_N']:.2f} N")

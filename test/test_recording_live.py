@@ -36,6 +36,11 @@ FADE_TIME_S = 0.05
 PERIOD_S = 0.001
 SIGNAL_SLACK_S = 0.004   # signal delivery + the handler's wait for the running tick, on a shared 2-core box
 LATE_S = 0.0015          # a tick later than this is "late" (the benchmarks' threshold)
+# the longest gap between two commands of the fade that still counts as "the loop ticked through it":
+# five periods, as fault_injection's STALL_MS. Two periods + LATE_S (3.5 ms) failed CI once at 3.8 ms, on
+# a machine whose composed loop ran 12-28 % of its ticks late with or without a stop; a stopped loop
+# leaves a gap of the whole fade (50 ms), which this still catches
+COMPOSE_STALL_S = 0.005
 HOT = "/lff/master/force_command"
 ISOLATE_FORWARD_S = 0.015  # isolate: bringup's handler -> SIGINT to the master's process -> its handler
 ISOLATE_STALL_S = 0.020    # isolate: the longest gap in the command stream (an isolated process's late tick)
@@ -240,7 +245,7 @@ def test_a_stop_in_contact_fades_the_command_while_the_loop_ticks(tmp_path: Path
     print(f"[stop] {row}", flush=True)
     if layout == "--compose":
         assert t_zero - t_signal <= FADE_TIME_S + PERIOD_S + SIGNAL_SLACK_S, row
-        assert gaps.size >= 20 and gaps.max() <= 2 * PERIOD_S + LATE_S, row  # the loop ticked through the fade
+        assert gaps.size >= 20 and gaps.max() <= COMPOSE_STALL_S, row  # the loop ticked through the fade
     else:
         # isolated: bringup forwards the signal to the master's process (one more hop), and four processes
         # on two cores have stalls of their own (PLATFORM.md: 2-12 % late ticks) that are not the stop's
