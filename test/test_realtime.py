@@ -159,3 +159,91 @@ def test_rt_overcommitted_defaults_to_this_process_affinity() -> None:
 def test_rt_overcommitted_rejects_nonsense(processes: int, cores: int) -> None:
     with pytest.raises(ValueError):
         R.rt_overcommitted(processes, cores)
+
+
+class _Clocks:
+    """Wall and thread-CPU clocks a test drives: ``advance(wall_s, share)``."""
+
+    def __init__(self) -> None:
+        self.t = 100.0
+        self.c = 5.0
+
+    def advance(self, wall_s: float, share: float) -> None:
+        self.t += wall_s
+        self.c += wall_s * share
+
+
+def test_budget_guard_demotes_only_a_loop_that_needs_a_whole_core(monkeypatch: pytest.MonkeyPatch) -> None:
+    k = _Clocks()
+    demotions: list[int] = []
+    g = R.RtBudgetGuard(0.88, 2.0, 2, clock=lambda: k.t, cpu=lambda: k.c)
+    monkeypatch.setattr(g, "_demote", lambda: demotions.append(1) or 3)
+    for share in (0.95, 0.5, 0.95, 0.7):  # never two windows in a row over the limit
+        k.advance(1.0, share)
+        assert g.update() is None  # half a window: nothing judged yet
+        k.advance(1.0, share)
+        assert g.update() is None
+    assert g.last_share == pytest.approx(0.7) and not demotions
+    k.advance(2.0, 0.93)
+    assert g.update() is None
+    k.advance(2.0, 0.97)
+    why = g.update()
+    assert why and "0.97 of a core" in why and "3 real-time thread(s)" in why and "SCHED_OTHER" in why
+    assert demotions == [1] and g.demoted and g.demoted["share"] == pytest.approx(0.97)
+    k.advance(2.0, 1.0)
+    assert g.update() is None and demotions == [1]  # once
+
+
+def test_budget_guard_default_limit_is_below_the_kernel_share() -> None:
+    share = R.rt_throttling()["share"]
+    g = R.RtBudgetGuard()
+    assert g.share_limit == pytest.approx((0.95 if share is None else share) - 0.07)
+
+
+@pytest.mark.parametrize("kwargs", [{"share_limit": 0.0}, {"share_limit": 1.5}, {"window_s": 0.0}, {"windows": 0}])
+def test_budget_guard_rejects_nonsense(kwargs: dict) -> None:
+    with pytest.raises(ValueError):
+        R.RtBudgetGuard(**kwargs)
+
+
+def test_budget_guard_puts_this_process_realtime_threads_back_to_sched_other() -> None:
+    """A real demotion: a FIFO thread that spins for its windows ends SCHED_OTHER, its FIFO sibling too."""
+    ok, why = R.rt_permitted(1)
+    if not ok:
+        pytest.skip(why)
+    stop = threading.Event()
+    sibling_tid: list[int] = []
+
+    def sibling() -> None:
+        sibling_tid.append(threading.get_native_id())
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+        stop.wait(10.0)
+
+    t = threading.Thread(target=sibling, daemon=True)
+    t.start()
+    result: dict = {}
+
+    def control() -> None:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+        g = R.RtBudgetGuard(0.5, 0.05, 2)
+        import time as _time
+
+        end = _time.monotonic() + 5.0
+        while _time.monotonic() < end and g.demoted is None:
+            x = 0
+            for i in range(20000):  # busy: well over half a core
+                x += i
+            g.update()
+        result["demoted"] = g.demoted
+        result["policy"] = os.sched_getscheduler(0)
+
+    c = threading.Thread(target=control, daemon=True)
+    c.start()
+    c.join(10.0)
+    try:
+        assert result["demoted"] and result["demoted"]["threads"] >= 2, result
+        assert result["policy"] == os.SCHED_OTHER
+        assert os.sched_getscheduler(sibling_tid[0]) == os.SCHED_OTHER
+    finally:
+        stop.set()
+        t.join(5.0)

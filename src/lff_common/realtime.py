@@ -27,6 +27,12 @@ How real-time Linux wants it, and what was measured here (issue 15, docs/bringup
   (peers not matched within 30 s; a probe saw 68 samples in 30 s). The same layout at normal scheduling
   ran and matched. :func:`rt_overcommitted` says when a layout would do that, so ``--rt-priority auto``
   falls back to normal scheduling.
+- A real-time control thread that needs a whole core is throttled: on a machine where the composed
+  graph's control thread took 0.95-1.0 of a core, SCHED_FIFO 50 parked it for 50-55 ms once every one
+  or two seconds, at the RT period's boundary (master "ft, twist silent for 45-56 ms: command faded out"
+  at xx.089 of every other second), while at normal scheduling the same run's longest period was 14 ms.
+  :class:`RtBudgetGuard` watches the control thread's own CPU time and, when it uses more of a core than
+  the budget leaves room for, puts the process's real-time threads back to SCHED_OTHER, once, and says so.
 """
 
 from __future__ import annotations
@@ -34,12 +40,15 @@ from __future__ import annotations
 import os
 import re
 import threading
+import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 __all__ = [
     "DEFAULT_RT_PRIORITY",
     "RealtimeError",
+    "RtBudgetGuard",
     "make_control_thread_realtime",
     "make_receive_threads_realtime",
     "reset_child_scheduling",
@@ -211,3 +220,74 @@ def thread_policies() -> list[dict[str, Any]]:
             continue  # the thread ended meanwhile
         out.append({"tid": tid, "name": comm, "policy": _POLICY_NAMES.get(pol, str(pol)), "priority": prio})
     return out
+
+
+class RtBudgetGuard:
+    """Demotes a real-time control loop that would be throttled (module docstring).
+
+    Call :meth:`update` from the control thread itself (between spins): it compares the thread's CPU
+    time with the wall time over windows of ``window_s``; when ``windows`` windows in a row each used
+    more of a core than ``share_limit`` (default: the kernel's RT share minus 0.07, 0.88 with the usual
+    950/1000 ms), every SCHED_FIFO/SCHED_RR thread of this process goes to SCHED_OTHER, once (a start-up
+    burst is not a loop that needs a whole core). Returns the reason when it demoted on this call, else
+    None; :attr:`demoted` keeps it (for the run's summary)."""
+
+    def __init__(self, share_limit: float | None = None, window_s: float = 1.0, windows: int = 2, *,
+                 clock: Callable[[], float] = time.monotonic, cpu: Callable[[], float] = time.thread_time) -> None:
+        if share_limit is None:
+            share = rt_throttling().get("share")
+            share_limit = (0.95 if share is None else float(share)) - 0.07
+        if not 0.0 < share_limit <= 1.0:
+            raise ValueError(f"share_limit {share_limit}: must be in (0, 1]")
+        if not window_s > 0.0:
+            raise ValueError(f"window_s {window_s}: must be > 0")
+        if windows < 1:
+            raise ValueError(f"windows {windows}: must be >= 1")
+        self.share_limit = float(share_limit)
+        self.window_s = float(window_s)
+        self.windows = int(windows)
+        self._over = 0
+        self._clock, self._cpu = clock, cpu
+        self._t0, self._c0 = clock(), cpu()
+        self.demoted: dict[str, Any] | None = None
+        self.last_share: float | None = None
+
+    def update(self) -> str | None:
+        if self.demoted is not None:
+            return None
+        t, c = self._clock(), self._cpu()
+        if t - self._t0 < self.window_s:
+            return None
+        share = (c - self._c0) / (t - self._t0)
+        self._t0, self._c0 = t, c
+        self.last_share = share
+        self._over = self._over + 1 if share > self.share_limit else 0
+        if self._over < self.windows:
+            return None
+        threads = self._demote()
+        why = (f"the control thread used {share:.2f} of a core over {self.windows} x {self.window_s:g} s, more than the kernel's "
+               f"real-time budget leaves room for (limit {self.share_limit:.2f}): SCHED_FIFO would be parked "
+               f"for ~50 ms each RT period; {threads} real-time thread(s) of this process now SCHED_OTHER")
+        self.demoted = {"share": share, "share_limit": self.share_limit, "threads": threads, "reason": why}
+        return why
+
+    def _demote(self) -> int:
+        """This process's SCHED_FIFO/SCHED_RR threads to SCHED_OTHER (the calling thread first)."""
+        done = 0
+        rt_policies = {getattr(os, n) for n in ("SCHED_FIFO", "SCHED_RR") if hasattr(os, n)}
+        try:
+            if os.sched_getscheduler(0) in rt_policies:
+                os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+                done += 1
+        except OSError:
+            pass
+        me = threading.get_native_id()
+        for t in thread_policies():
+            if t["tid"] == me or t["policy"] not in ("SCHED_FIFO", "SCHED_RR"):
+                continue
+            try:
+                os.sched_setscheduler(t["tid"], os.SCHED_OTHER, os.sched_param(0))
+                done += 1
+            except OSError:
+                pass
+        return done

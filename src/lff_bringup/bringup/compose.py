@@ -17,6 +17,7 @@ from typing import Any
 from lff_common.node_support import set_publish_tap, stop_while_ticking
 from lff_common.realtime import (
     RealtimeError,
+    RtBudgetGuard,
     make_control_thread_realtime,
     make_receive_threads_realtime,
     thread_policies,
@@ -105,9 +106,13 @@ def run_compose(state: RunState) -> int:
                 raise StartupError(str(exc)) from exc
 
         G.freeze_gc()
+        rt_guard = RtBudgetGuard() if plan.rt_priority else None
 
         def spin(timeout: float) -> None:
             cg.spin_once(timeout) if plan.args.executor == "single" else _spin_for(cg, timeout)
+            if rt_guard is not None and (why := rt_guard.update()):  # a loop that needs a whole core
+                log(f"WARNING: real-time scheduling off: {why}")
+                state.extra.setdefault("realtime", {})["demoted"] = rt_guard.demoted
 
         def check_failure() -> None:
             proc = state.extra.get("recorder_proc")

@@ -603,9 +603,17 @@ def run_node(argv: Sequence[str] | None = None) -> int:
                   f"(tid {rt['tid']}), {len(rx)} DDS receive and event threads one below, the other DDS threads "
                   "SCHED_OTHER", file=sys.stderr, flush=True)
         freeze_gc()
+        rt_guard = None
+        if a.rt_priority:
+            from lff_common.realtime import RtBudgetGuard
+
+            rt_guard = RtBudgetGuard()
         while rclpy.ok() and not stop.is_set():
             try:
                 executor.spin_once(timeout_sec=0.1)
+                if rt_guard is not None and (why := rt_guard.update()):  # a loop that needs a whole core
+                    print(f"[lff-node] {','.join(nodes)}: WARNING: real-time scheduling off: {why}", file=sys.stderr,
+                          flush=True)
             except ExternalShutdownException:
                 break
             except Exception as exc:  # noqa: BLE001
