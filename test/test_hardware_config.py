@@ -4,6 +4,8 @@ and the hardware inputs/outputs follow the declared types."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 from lff_bringup.bringup.hwcheck import hardware_inputs, hardware_outputs
@@ -69,3 +71,40 @@ def test_nodes_refuse_a_position_input_beyond_three_dof() -> None:
         check_slave_drivers(v)
     v = resolve_graph({"slave": {"n_dof": 3, "types.robot_position": "Point"}})["slave"]
     check_slave_drivers(v)  # fine
+
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def test_the_worked_examples_configs_are_the_docs_and_resolve_to_the_declared_types() -> None:
+    """docs/hardware.md's two worked examples name config files: they exist, hold exactly the YAML the
+    page shows (comments above it aside), and the page's commands resolve to the driver types it lists."""
+    import re
+
+    import yaml
+
+    page = (REPO / "docs" / "hardware.md").read_text()
+    blocks = re.findall(r"```yaml\n(.*?)```", page, re.S)
+    files = ["hw_ros2_control_device.yaml", "hw_cartesian_arm.yaml"]
+    assert len(blocks) == len(files)
+    for name, block in zip(files, blocks, strict=True):
+        assert f"config/{name}" in page
+        text = (REPO / "config" / name).read_text()
+        assert yaml.safe_load(text) == yaml.safe_load(block), name
+    dev = prepare(["--mode", "hardware", "--config", str(REPO / "config" / files[0]), "--only", "master,channel",
+                   "--check", "--consent-test-force"])
+    assert [n.name for n in dev.nodes] == ["master_controller", "channel"]
+    ins = {hw.topic: hw.type_name for hw in hardware_inputs(dev.values)}
+    assert ins["/lff/master/ft_wrench"] == "geometry_msgs/msg/WrenchStamped"
+    assert ins["/lff/master/device_twist"] == "geometry_msgs/msg/TwistStamped"
+    assert ins["/lff/master/device_position"] == "geometry_msgs/msg/PoseStamped"
+    assert {o.topic: o.type_name for o in hardware_outputs(dev.values)}["/lff/master/force_command"] == \
+        "std_msgs/msg/Float64MultiArray"
+    arm = prepare(["--mode", "hardware", "--config", str(REPO / "config" / files[1]), "--only", "slave", "--check-only"])
+    assert [n.name for n in arm.nodes] == ["slave"]
+    assert {hw.topic: hw.type_name for hw in hardware_inputs(arm.values)}["/lff/slave/robot_position"] == \
+        "geometry_msgs/msg/PoseStamped"
+    assert {o.topic: o.type_name for o in hardware_outputs(arm.values)} == {
+        "/lff/master/force_command": "geometry_msgs/msg/WrenchStamped",
+        "/lff/slave/command_pose": "geometry_msgs/msg/PoseStamped"}
+    assert arm.values["slave"]["controller.kp"] == 1000.0 and arm.values["slave"]["controller.c3"] == 0.0
