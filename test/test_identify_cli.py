@@ -29,11 +29,13 @@ def run() -> tuple[dict, dict]:
 
 
 def _bag(path: Path, series: dict, values: dict, n: int | None = None, *, skip: tuple[str, ...] = (),
-         applied: bool = False, **changes: np.ndarray) -> Path:
+         applied: bool = False, twist_type: str = "Twist", command_type: str = "WrenchStamped",
+         names: dict[str, str] | None = None, **changes: np.ndarray) -> Path:
     """The device's topics of a lockstep run as the graph publishes them: per tick k the F/T sample (stamped
     t_k) and the twist, then the controller's command for that tick (log time 0.1 ms later), the parameter
     snapshot first; ``applied``: also the command applied over the last tick, stamped as the F/T (the sim's
-    ``/lff/master/applied_command``)."""
+    ``/lff/master/applied_command``). ``twist_type`` / ``command_type``: a driver's types (issue 14), on the
+    topics ``names`` maps lff's names to."""
     from rosbags.typesys import Stores, get_typestore
 
     from lff_bringup.bag import BagWriter, qos_dict
@@ -43,17 +45,31 @@ def _bag(path: Path, series: dict, values: dict, n: int | None = None, *, skip: 
     s.update(changes)
     store = get_typestore(Stores.ROS2_JAZZY)
     T = store.types
-    Time, Header, Wrench, WS, Vec, Twist, String = (T[k] for k in (
+    Time, Header, Wrench, WS, Vec, Twist, TS, FMA, MAL, String = (T[k] for k in (
         "builtin_interfaces/msg/Time", "std_msgs/msg/Header", "geometry_msgs/msg/Wrench",
-        "geometry_msgs/msg/WrenchStamped", "geometry_msgs/msg/Vector3", "geometry_msgs/msg/Twist", "std_msgs/msg/String"))
+        "geometry_msgs/msg/WrenchStamped", "geometry_msgs/msg/Vector3", "geometry_msgs/msg/Twist",
+        "geometry_msgs/msg/TwistStamped", "std_msgs/msg/Float64MultiArray", "std_msgs/msg/MultiArrayLayout",
+        "std_msgs/msg/String"))
     zero = Vec(0.0, 0.0, 0.0)
     qos = [qos_dict(reliability=1, durability=2)]
     w = BagWriter(path, compression="none")
-    ids = {t: w.add_topic(t, typ, offered_qos_profiles=qos) for t, typ in (
-        ("/lff/master/ft_wrench", "geometry_msgs/msg/WrenchStamped"), ("/lff/master/device_twist", "geometry_msgs/msg/Twist"),
-        ("/lff/master/force_command", "geometry_msgs/msg/WrenchStamped"), ("/lff/recorder/parameters", "std_msgs/msg/String"),
+    types = {"Twist": "geometry_msgs/msg/Twist", "TwistStamped": "geometry_msgs/msg/TwistStamped",
+             "WrenchStamped": "geometry_msgs/msg/WrenchStamped", "Wrench": "geometry_msgs/msg/Wrench",
+             "Float64MultiArray": "std_msgs/msg/Float64MultiArray"}
+    tw_type, cmd_type = types[twist_type], types[command_type]
+    name = dict(names or {})
+    ids = {t: w.add_topic(name.get(t, t), typ, offered_qos_profiles=qos) for t, typ in (
+        ("/lff/master/ft_wrench", "geometry_msgs/msg/WrenchStamped"), ("/lff/master/device_twist", tw_type),
+        ("/lff/master/force_command", cmd_type), ("/lff/recorder/parameters", "std_msgs/msg/String"),
         ("/lff/master/applied_command", "geometry_msgs/msg/WrenchStamped"))
         if t not in skip and (applied or t != "/lff/master/applied_command")}
+
+    def command(hdr: object, u: float) -> bytes:
+        msg = {"WrenchStamped": lambda: WS(hdr, Wrench(Vec(u, 0.0, 0.0), zero)),
+               "Wrench": lambda: Wrench(Vec(u, 0.0, 0.0), zero),
+               "Float64MultiArray": lambda: FMA(MAL([], 0), np.array([u]))}[command_type]()
+        return bytes(store.serialize_cdr(msg, cmd_type))
+
     t0 = 1_700_000_000_000_000_000
     doc = {f"/{node}": {"ros__parameters": _nest(dict(v))} for node, v in values.items()}
     w.write(ids["/lff/recorder/parameters"], t0 - 1_000_000,
@@ -65,13 +81,14 @@ def _bag(path: Path, series: dict, values: dict, n: int | None = None, *, skip: 
         w.write(ids["/lff/master/ft_wrench"], tk, bytes(store.serialize_cdr(ws, "geometry_msgs/msg/WrenchStamped")))
         if "/lff/master/device_twist" in ids:
             tw = Twist(Vec(float(s["v_m"][k]), 0.0, 0.0), zero)
-            w.write(ids["/lff/master/device_twist"], tk + 10_000, bytes(store.serialize_cdr(tw, "geometry_msgs/msg/Twist")))
+            if twist_type == "TwistStamped":
+                tw = TS(Header(hdr.stamp, "handle_base"), tw)
+            w.write(ids["/lff/master/device_twist"], tk + 10_000, bytes(store.serialize_cdr(tw, tw_type)))
         if applied:
             prev = float(s["force_command"][k - 1]) if k else 0.0
             ap = WS(hdr, Wrench(Vec(prev, 0.0, 0.0), zero))
             w.write(ids["/lff/master/applied_command"], tk + 20_000, bytes(store.serialize_cdr(ap, "geometry_msgs/msg/WrenchStamped")))
-        cmd = WS(hdr, Wrench(Vec(float(s["force_command"][k]), 0.0, 0.0), zero))
-        w.write(ids["/lff/master/force_command"], tk + 100_000, bytes(store.serialize_cdr(cmd, "geometry_msgs/msg/WrenchStamped")))
+        w.write(ids["/lff/master/force_command"], tk + 100_000, command(hdr, float(s["force_command"][k])))
     w.close()
     return path
 
@@ -100,6 +117,24 @@ def test_identify_writes_json_yaml_and_plot(run: tuple[dict, dict], tmp_path: Pa
     assert "mass_kg" in capsys.readouterr().out
     client = pytest.importorskip("lff_bringup.params.client")  # lff-param load's file reader
     assert client.read_parameter_file(out / "identify.yaml", "/master_device_sim")["device.mass"] == pytest.approx(8.0, rel=0.05)
+
+
+@pytest.mark.parametrize("twist_type, command_type", [("TwistStamped", "Float64MultiArray"), ("Twist", "Wrench")])
+def test_identify_reads_a_drivers_types_on_its_topics(run: tuple[dict, dict], tmp_path: Path, capsys,
+                                                      twist_type: str, command_type: str) -> None:
+    """A hardware bag as a ros2_control device records it (docs/hardware.md, worked example 1): the twist
+    and the command in the driver's types on the driver's topics, named to lff-identify by remapping."""
+    series, values = run
+    names = {"/lff/master/ft_wrench": "/handle_ft/wrench", "/lff/master/device_twist": "/handle/twist",
+             "/lff/master/force_command": "/handle_effort/commands"}
+    bag = _bag(tmp_path / "bag", series, values, twist_type=twist_type, command_type=command_type, names=names)
+    out = tmp_path / "out"
+    remaps = [a for src, dst in names.items() for a in ("-r", f"{src}:={dst}")]
+    assert main([str(bag), "--out", str(out), "--no-plot", "--ros-args", *remaps]) == 0, capsys.readouterr().err
+    est = json.loads((out / "identify.json").read_text())["estimates"]
+    assert est["mass_kg"]["value"] == pytest.approx(8.0, rel=0.05)
+    assert est["damping_Ns_m"]["value"] == pytest.approx(4.0, rel=0.05)
+    assert est["coulomb_N"]["value"] == pytest.approx(3.0, rel=0.15)
 
 
 def test_missing_topic_is_named(run: tuple[dict, dict], tmp_path: Path, capsys) -> None:

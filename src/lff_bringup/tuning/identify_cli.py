@@ -2,8 +2,9 @@
 eq. 6 (M, B, Coulomb friction, F/T sensor bias) from recorded bags, sim or hardware.
 
 Reads, per bag (:class:`lff_bringup.bag.BagReader`), what the device saw: the handle F/T
-``/lff/master/ft_wrench`` (stamped by the device), its velocity ``/lff/master/device_twist`` and the
-force command ``/lff/master/force_command`` (:func:`load_recording` puts them on the device's own
+``/lff/master/ft_wrench`` (WrenchStamped, stamped by the device), its velocity ``/lff/master/device_twist``
+(Twist or TwistStamped) and the force command ``/lff/master/force_command`` (WrenchStamped, Wrench or a
+driver's Float64MultiArray) (:func:`load_recording` puts them on the device's own
 timeline, so late controller ticks do not bend it; the command the device reports it applied,
 ``/lff/master/applied_command``, when recorded); when recorded, the received F_e of
 ``/lff/master/state`` for the contact check and the recorder's parameter snapshot
@@ -60,8 +61,8 @@ TOPICS = {
 }
 REQUIRED = {
     "ft_wrench": "geometry_msgs/WrenchStamped: the handle F/T, stamped by the device",
-    "device_twist": "geometry_msgs/Twist: the device velocity",
-    "force_command": "geometry_msgs/WrenchStamped: the force command the device applies",
+    "device_twist": "geometry_msgs/Twist or TwistStamped: the device velocity",
+    "force_command": "geometry_msgs/WrenchStamped, Wrench or std_msgs/Float64MultiArray: the force command the device applies",
 }
 _AXES = ("x", "y", "z")
 
@@ -95,10 +96,23 @@ def split_ros_args(argv: Sequence[str]) -> tuple[list[str], dict[str, str], list
     return own, remaps, rest
 
 
-def _field(cols: Mapping[str, np.ndarray], name: str, bag: Any, topic: str) -> np.ndarray:
-    if name not in cols:
-        raise BadBag(f"{bag}: {topic} has no field {name} (fields: {', '.join(sorted(cols))})")
-    return np.asarray(cols[name], dtype=np.float64)
+def _field(cols: Mapping[str, np.ndarray], names: Sequence[str], bag: Any, topic: str, dof: int = 0) -> np.ndarray:
+    """The first of ``names`` present in ``cols``; ``data`` (a ``Float64MultiArray``: one value per axis, in
+    lff's axis order) gives its column ``dof``."""
+    for name in names:
+        if name not in cols:
+            continue
+        col = np.asarray(cols[name], dtype=np.float64)
+        if col.ndim == 2:  # a sequence of fixed length per message
+            if col.shape[1] <= dof:
+                raise BadBag(f"{bag}: {topic} {name} holds {col.shape[1]} value(s) a message, not axis {dof}")
+            col = col[:, dof]
+        return col
+    raise BadBag(f"{bag}: {topic} has none of the fields {', '.join(names)} (fields: {', '.join(sorted(cols))})")
+
+
+def _wrench_fields(part: str, axis: str) -> tuple[str, ...]:  # WrenchStamped, Wrench
+    return (f"wrench.{part}.{axis}", f"{part}.{axis}")
 
 
 def load_recording(bag: str | Path, *, topics: Mapping[str, str] = TOPICS, dof: int = 0,
@@ -130,12 +144,17 @@ def load_recording(bag: str | Path, *, topics: Mapping[str, str] = TOPICS, dof: 
     except (BagError, KeyError, ValueError) as exc:
         raise BadBag(f"{bag}: a required topic cannot be decoded: {exc}") from exc
     part, axis = ("force", _AXES[dof]) if dof < 3 else ("torque", _AXES[dof - 3])
-    f = _field(ft, f"wrench.{part}.{axis}", bag, topics["ft_wrench"])
-    v_tw = _field(tw, f"{'linear' if dof < 3 else 'angular'}.{axis}", bag, topics["device_twist"])
-    u_fc = _field(fc, f"wrench.{part}.{axis}", bag, topics["force_command"])
+    # the driver types (issue 14) as well as lff's defaults: the F/T as WrenchStamped (its stamps are the
+    # device's timeline), the twist as Twist or TwistStamped, the command as WrenchStamped, Wrench or
+    # Float64MultiArray
+    f = _field(ft, (f"wrench.{part}.{axis}",), bag, topics["ft_wrench"])
+    lin = "linear" if dof < 3 else "angular"
+    v_tw = _field(tw, (f"{lin}.{axis}", f"twist.{lin}.{axis}"), bag, topics["device_twist"])
+    u_fc = _field(fc, (*_wrench_fields(part, axis), "data"), bag, topics["force_command"], dof)
     ns = _stamp_ns(ft)
     if ns is None:
-        raise BadBag(f"{bag}: {topics['ft_wrench']} messages carry no header stamps")
+        raise BadBag(f"{bag}: {topics['ft_wrench']} messages carry no header stamps (identification puts the "
+                     f"samples on the device's own timeline: record the F/T as geometry_msgs/WrenchStamped)")
     ft_log = np.asarray(ft["log_time"], dtype=np.int64)
     order = np.argsort(ns, kind="stable")
     ns, f, ft_log = ns[order], f[order], ft_log[order]
@@ -165,7 +184,7 @@ def load_recording(bag: str | Path, *, topics: Mapping[str, str] = TOPICS, dof: 
     if ap_topic in present:  # what the device applied, stamped as its F/T sample: exact pairing
         ap = reader.arrays(ap_topic)
         ap_ns = _stamp_ns(ap)
-        ap_u = ap.get(f"wrench.{part}.{axis}")
+        ap_u = next((ap[k] for k in _wrench_fields(part, axis) if k in ap), None)
         if ap_ns is not None and ap_u is not None:
             o = np.argsort(ap_ns, kind="stable")
             ap_ns, ap_u = ap_ns[o], np.asarray(ap_u, dtype=np.float64)[o]
