@@ -48,6 +48,7 @@ ROS_FREE = (
     "lff_common.tdpn",
     "lff_common.safety",
     "lff_common.driver_msgs",
+    "lff_common.realtime",
     "lff_master.core",
     "lff_master.params",
     "lff_slave.core",

@@ -10,7 +10,11 @@
   ``lff-bag`` and ``lff-analyze``;
 - :mod:`lff_bringup.params`: ``lff-param``, its parameter client and the README's parameter tables;
 - :mod:`lff_bringup.net`: network emulation for several hosts on one machine (namespaces, a user-space
-  delay link); used by the multi-host test and demo.
+  delay link); used by the multi-host test and demo;
+- :mod:`lff_bringup.tuning`: ``lff-identify`` (the device model of eq. 6 from bags) and ``lff-tune`` (the gain
+  schedule chosen with the offline lockstep); their cores are ROS-free;
+- :mod:`lff_bringup.console`: ``lff-console``, the live browser console (aiohttp + uPlot), bag replay and
+  the Foxglove WebSocket bridge.
 
 Import rule (test/test_architecture.py): lff_bringup may import every lff package; no node package
 imports lff_bringup; ``offline`` and ``config`` import no ROS.

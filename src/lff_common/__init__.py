@@ -7,7 +7,11 @@ ROS-free (pure Python/numpy/numba, importable where rclpy is not):
 - :mod:`lff_common.tick_clock`: the 1 kHz tick clock (elapsed periods, late ticks);
 - :mod:`lff_common.tdpn`: the TDPN energy bookkeeping of the channel TDPA, used by both ends;
 - :mod:`lff_common.safety`: input validation (NaN/Inf, bounds, staleness, sequence windows), the
-  fault/e-stop supervisor and the force fade.
+  fault/e-stop supervisor and the force fade;
+- :mod:`lff_common.driver_msgs`: CDR codecs of the message types hardware drivers speak (Wrench, Twist,
+  their stamped forms, PoseStamped, Point, Float64MultiArray);
+- :mod:`lff_common.realtime`: real-time scheduling of the control thread only (Linux), the RT budget
+  checks, :class:`~lff_common.realtime.RtBudgetGuard`.
 
 ROS-facing (import rclpy or lff_interfaces, lazily where they can):
 
