@@ -75,15 +75,18 @@ def test_synthetic_device_recovered(device: tuple[float, float, float]) -> None:
 
 
 def _synthetic_late(mass: float, damping: float, coulomb: float, *, late: float, kmax: int = 4, bias: float = 0.5,
-                    noise: float = 0.2, v_s: float = 0.005, duration_s: float = 40.0, seed: int = 3) -> DeviceRecording:
+                    noise: float = 0.2, v_s: float = 0.005, duration_s: float = 40.0, seed: int = 3,
+                    u_noise: float = 0.5, t_start_ticks: int = 6029) -> DeviceRecording:
     """:func:`_synthetic` as the device sim records it when its ticks are late: a fraction ``late`` of the
     rows spans 2..``kmax`` periods, integrated in one-period sub-steps with the command held and one
     sample at the end (the force of the last sub-step), as ``master_device_sim`` does after skipped
-    timer periods."""
+    timer periods. As on the graph, the command changes from tick to tick (``u_noise``: a controller's
+    command carries the sensor noise) and the times are the sim's ticks x dt from a start well into the
+    run (``t_start_ticks``)."""
     rng = np.random.default_rng(seed)
     dt = 1e-3
     n = int(duration_s / dt)
-    t = np.arange(n) * dt
+    t = (t_start_ticks + np.arange(n)) * dt
     target = 0.08 * np.sin(2 * np.pi * 0.3 * t) + 0.04 * np.sin(2 * np.pi * 0.9 * t + 1.0) + 0.02 * np.sin(2 * np.pi * 2.1 * t)
     u_in = 1.5 * np.sin(2 * np.pi * 0.5 * t + 0.3) + 0.8 * np.sin(2 * np.pi * 1.7 * t)
     rows: list[tuple[float, float, float, float, float]] = []
@@ -91,7 +94,7 @@ def _synthetic_late(mass: float, damping: float, coulomb: float, *, late: float,
     k = 0
     while k < n:
         span = min(int(rng.integers(2, kmax + 1)) if rng.random() < late else 1, n - k)
-        t0, v0, u = t[k], v, u_in[k]
+        t0, v0, u = t[k], v, u_in[k] + rng.normal(0.0, u_noise)
         for j in range(span):
             f_h = 200.0 * (target[k + j] - x) - 2.0 * v
             v += (f_h + u - damping * v - coulomb * math.tanh(v / v_s)) / mass * dt
@@ -102,12 +105,14 @@ def _synthetic_late(mass: float, damping: float, coulomb: float, *, late: float,
     return DeviceRecording(c[0], c[1], c[2], c[3], c[4], label="late ticks")
 
 
-@pytest.mark.parametrize("late", [0.12, 0.3])
+@pytest.mark.parametrize("late", [0.002, 0.12, 0.3])
 @pytest.mark.parametrize("device", DEVICES, ids=lambda d: f"M{d[0]}-B{d[1]}-Fc{d[2]}")
 def test_late_ticks_do_not_bias_the_fit(device: tuple[float, float, float], late: float) -> None:
     """Rows that span several periods (a loaded machine: 12 % of the sim's ticks late, seen in CI) are put
     on the uniform grid column by column at the times they describe; before, B of the 1.5 kg device came
-    out 9 % low at 12 % late rows and 14 % low at 30 %."""
+    out 9 % low at 12 % late rows and 14 % low at 30 %. With a few late rows (0.2 %, a quiet graph) every
+    grid point must take its own row's command: a grid point rounded a few ulp before its row's start took
+    the previous row's, and B of the 1.5 kg device came out 2x on a real bag."""
     mass, damping, coulomb = device
     rec = _synthetic_late(mass, damping, coulomb, late=late)
     assert np.mean(np.diff(rec.t) > 1.5e-3) > 0.5 * late  # the recording really has long rows
@@ -116,6 +121,33 @@ def test_late_ticks_do_not_bias_the_fit(device: tuple[float, float, float], late
     assert est["damping_Ns_m"].value == pytest.approx(damping, rel=0.05)
     assert est["coulomb_N"].value == pytest.approx(coulomb, rel=0.10)
     assert est["sensor_bias_N"].value == pytest.approx(0.5, abs=0.05)
+
+
+@pytest.mark.parametrize("start_tick", [0, 5874, 12039])
+def test_the_grid_keeps_each_rows_command(start_tick: int) -> None:
+    """The uniform grid of a window with one 2-period row (the rest one period) holds, away from that row,
+    exactly the rows' F_meas + u: every grid point takes its own row's command. The sim's times are ticks x dt
+    and the grid t0 + i dt rounds differently: a grid point a few ulp before its row's start took the previous
+    row's command (13 % of a real bag's rows, the light device's B then 2x its value)."""
+    from scipy import signal
+
+    from lff_bringup.tuning.identify import Segment, _decimate, _prepare
+
+    rng = np.random.default_rng(7)
+    dt, n = 1e-3, 4000
+    ticks = start_tick + np.arange(n)
+    ticks[-1] += 1  # row n - 2 spans two periods: the grid path is taken
+    t = ticks * dt
+    v = 0.1 * np.sin(2 * np.pi * 0.7 * t)
+    u = rng.normal(0.0, 0.5, n)  # a command that changes every tick
+    f = rng.normal(0.0, 0.2, n)
+    rec = DeviceRecording(t, v, np.roll(v, -1), u, f, label="grid")
+    opts = IdentifyOptions()
+    w = _prepare(rec, Segment(0, "grid", 0, n, float(t[0]), float(t[-1]), "fit"), opts, dt)
+    want = _decimate(signal.sosfiltfilt(w.sos, f + u), w.q, w.trim)
+    half = want.size // 2  # far from the long row at the end (the filter's reach is a few 0.1 s)
+    np.testing.assert_allclose(w.y[:half], want[:half], rtol=0.0, atol=1e-6)
+    np.testing.assert_allclose(w.v_raw[: n - 2], v[: n - 2], rtol=0.0, atol=1e-9)
 
 
 def test_noise_widens_the_interval() -> None:

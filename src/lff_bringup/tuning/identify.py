@@ -362,7 +362,10 @@ def _prepare(rec: DeviceRecording, seg: Segment, opts: IdentifyOptions, dt: floa
         t = rec.t[sl]
         t_end = t + t_step
         grid = t[0] + dt * np.arange(max(2, int((t_end[-1] - t[0]) / dt)))
-        held = np.clip(np.searchsorted(t, grid, side="right") - 1, 0, t.size - 1)
+        # the row holding each grid point; half a period of margin: the sim's times (ticks x dt) and the grid
+        # round differently, and a grid point a few ulp before its row's start took the previous row's
+        # command (B of the 1.5 kg device came out 2x its value on a real bag with 0.2 % late rows)
+        held = np.clip(np.searchsorted(t, grid + 0.5 * dt, side="right") - 1, 0, t.size - 1)
         y = np.interp(grid, t_end - dt, rec.f_meas[sl]) + rec.u[sl][held]
         acc = np.interp(grid, 0.5 * (t + t_end - dt), acc)
         v = np.interp(grid, t, v)
