@@ -191,10 +191,15 @@ def _offline(overrides: dict, extra_delay_s: float = 0.0) -> dict:
 @pytest.mark.parametrize("combo", sorted(COMBOS))
 def test_each_type_combination_closes_the_loop_like_the_sim(procs: Procs, combo: str) -> None:
     overrides, dev_args, robot_args = COMBOS[combo]
-    run_s = 22.0
+    # the operator starts 4 s after the device's first command: the master commands the device from its
+    # fallback on, before the slave side is up; with 1 s the robot's first command came up to 0.9 s after
+    # the operator had started (slave discovery on a busy machine), the pose slave then took up the loop with
+    # the device 60-90 mm ahead, an offset the channel's TDPA let close only over seconds (no jump at the
+    # engagement), and the tracking check failed on a start-up race, not on the loop
+    run_s, start_delay_s = 26.0, 4.0
     robot = procs.standin("robot", "--run-s", str(run_s + 15), *robot_args)
     device = procs.standin("device", "--run-s", str(run_s + 15), "--operator", "trajectory", "--pushes", "1",
-                           *dev_args)
+                           "--start-delay", str(start_delay_s), *dev_args)
     procs.bringup("--duration", str(run_s), *_sets(overrides))
     rc = procs.wait("bringup", run_s + 90.0)
     assert rc == 0, procs.log("bringup")[-4000:]
@@ -222,6 +227,9 @@ def test_each_type_combination_closes_the_loop_like_the_sim(procs: Procs, combo:
     # the live loop from the drivers' side: the device's handle force and position, the robot's F_e and x
     t0 = d["t"][np.argmax(np.abs(d["x_d"]) > 0.0)]
     assert np.any(np.abs(d["x_d"]) > 0.0), "the trajectory never started (no command reached the device)"
+    assert len(r["cmd_t"]) and r["cmd_t"][0] < t0, (
+        f"the robot's first command came {r['cmd_t'][0] - t0:+.2f} s after the operator started: the slave side "
+        f"was not up {start_delay_s:g} s after the device's first command")
     sel = d["t"] >= t0
     t = d["t"][sel]
     f_e = np.interp(t, r["t"], r["f"])
@@ -230,8 +238,16 @@ def test_each_type_combination_closes_the_loop_like_the_sim(procs: Procs, combo:
     assert live["stable"], live
     assert live["peak_fe_N"] > 5.0 and live["contact_episodes"] >= 1, live
     assert np.max(d["x"]) > 0.2, "the device never reached the wall"
-    lag = np.sqrt(np.mean((np.interp(t + 0.015, r["t"], r["x"]) - d["x"][sel]) ** 2))
-    assert lag < 0.02, f"the robot does not follow the device: rms {lag * 1e3:.1f} mm"
+    # in free motion (robot force < 0.5 N): in contact the wall holds the robot while the operator pushes the
+    # device deeper, a position difference that is the contact (seen: 50-67 mm at the push's peak, so the
+    # whole-run figure went from 14 to 34 mm with how hard a run pushed)
+    free = np.abs(f_e) < 0.5
+    assert free.mean() > 0.5, f"free motion only {free.mean():.0%} of the run"
+    err = np.interp(t + 0.015, r["t"], r["x"]) - d["x"][sel]
+    lag = np.sqrt(np.mean(err[free] ** 2))
+    print(f"[drivers] {combo}: robot - device position in free motion rms {lag * 1e3:.1f} mm "
+          f"(whole run {np.sqrt(np.mean(err ** 2)) * 1e3:.1f} mm)")
+    assert lag < 0.02, f"the robot does not follow the device in free motion: rms {lag * 1e3:.1f} mm"
 
     nominal, slow = _offline(overrides), _offline(overrides, 3e-3)
     rates = {n: s["nodes"][n]["rate_hz"] for n in ("master_controller", "slave")}
