@@ -247,3 +247,24 @@ def test_compose_records_completely_with_the_tap_by_default(tmp_path, recorder: 
     assert abs(metrics["samples"] - want["samples"]) <= 0.02 * want["samples"], (metrics["samples"], want["samples"])
     assert metrics["rmse_free_N"] == pytest.approx(want["rmse_free_N"], rel=0.05, abs=0.05)
 
+
+
+@pytest.mark.parametrize("cols, want", [
+    ({"wrench.force.x": np.array([1.0, 2.0])}, [1.0, 2.0]),                 # WrenchStamped
+    ({"force.x": np.array([3.0])}, [3.0]),                                  # Wrench
+    ({"data": np.array([[4.0, 9.0], [5.0, 9.0]])}, [4.0, 5.0]),             # Float64MultiArray, axis 0
+    ({"linear.x": np.array([1.0])}, None),                                  # a twist is no wrench
+])
+def test_wrench_columns_of_every_driver_type(cols: dict, want: list | None) -> None:
+    got = A._wrench(cols, 0)
+    assert (got is None) if want is None else got.tolist() == want
+
+
+@pytest.mark.parametrize("cols, want", [
+    ({"linear.x": np.array([0.5])}, [0.5]),                                 # Twist
+    ({"twist.linear.x": np.array([0.25])}, [0.25]),                         # TwistStamped
+    ({"wrench.force.x": np.array([1.0])}, None),
+])
+def test_twist_columns_of_both_types(cols: dict, want: list | None) -> None:
+    got = A._twist(cols, 0)
+    assert (got is None) if want is None else got.tolist() == want

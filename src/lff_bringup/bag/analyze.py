@@ -138,16 +138,23 @@ def _dof(a: np.ndarray | None, dof: int) -> np.ndarray | None:
     return a.astype(float)
 
 
-def _wrench(cols: Mapping[str, np.ndarray], dof: int, prefix: str = "wrench.") -> np.ndarray | None:
+def _wrench(cols: Mapping[str, np.ndarray], dof: int) -> np.ndarray | None:
+    """Axis ``dof`` of a WrenchStamped, a Wrench or a driver's Float64MultiArray (one value per axis, in lff's
+    order) column set; None when the columns are none of them."""
     part, axis = ("force", _AXES[dof]) if dof < 3 else ("torque", _AXES[dof - 3])
-    v = cols.get(f"{prefix}{part}.{axis}")
-    return None if v is None else v.astype(float)
+    for name in (f"wrench.{part}.{axis}", f"{part}.{axis}"):
+        if name in cols:
+            return cols[name].astype(float)
+    return _dof(cols.get("data"), dof)
 
 
 def _twist(cols: Mapping[str, np.ndarray], dof: int) -> np.ndarray | None:
+    """Axis ``dof`` of a Twist or a TwistStamped column set; None when the columns are neither."""
     part, axis = ("linear", _AXES[dof]) if dof < 3 else ("angular", _AXES[dof - 3])
-    v = cols.get(f"{part}.{axis}")
-    return None if v is None else v.astype(float)
+    for name in (f"{part}.{axis}", f"twist.{part}.{axis}"):
+        if name in cols:
+            return cols[name].astype(float)
+    return None
 
 
 def _interp(ts: np.ndarray, y: np.ndarray, t: np.ndarray) -> np.ndarray:

@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from lff_bringup.bag import BagError, BagReader
-from lff_bringup.bag.analyze import _dof, _recorded_parameters, _stamp_ns
+from lff_bringup.bag.analyze import _dof, _recorded_parameters, _stamp_ns, _twist, _wrench
 from lff_bringup.config import ConfigError, load_config_file, resolve_graph, to_ros_yaml
 
 from .identify import (
@@ -64,7 +64,6 @@ REQUIRED = {
     "device_twist": "geometry_msgs/Twist or TwistStamped: the device velocity",
     "force_command": "geometry_msgs/WrenchStamped, Wrench or std_msgs/Float64MultiArray: the force command the device applies",
 }
-_AXES = ("x", "y", "z")
 
 
 class BadBag(IdentificationError):
@@ -96,23 +95,10 @@ def split_ros_args(argv: Sequence[str]) -> tuple[list[str], dict[str, str], list
     return own, remaps, rest
 
 
-def _field(cols: Mapping[str, np.ndarray], names: Sequence[str], bag: Any, topic: str, dof: int = 0) -> np.ndarray:
-    """The first of ``names`` present in ``cols``; ``data`` (a ``Float64MultiArray``: one value per axis, in
-    lff's axis order) gives its column ``dof``."""
-    for name in names:
-        if name not in cols:
-            continue
-        col = np.asarray(cols[name], dtype=np.float64)
-        if col.ndim == 2:  # a sequence of fixed length per message
-            if col.shape[1] <= dof:
-                raise BadBag(f"{bag}: {topic} {name} holds {col.shape[1]} value(s) a message, not axis {dof}")
-            col = col[:, dof]
-        return col
-    raise BadBag(f"{bag}: {topic} has none of the fields {', '.join(names)} (fields: {', '.join(sorted(cols))})")
-
-
-def _wrench_fields(part: str, axis: str) -> tuple[str, ...]:  # WrenchStamped, Wrench
-    return (f"wrench.{part}.{axis}", f"{part}.{axis}")
+def _field(col: np.ndarray | None, what: str, bag: Any, topic: str, cols: Mapping[str, np.ndarray]) -> np.ndarray:
+    if col is None:
+        raise BadBag(f"{bag}: {topic} is not {what} (fields: {', '.join(sorted(cols))})")
+    return np.asarray(col, dtype=np.float64)
 
 
 def load_recording(bag: str | Path, *, topics: Mapping[str, str] = TOPICS, dof: int = 0,
@@ -143,14 +129,10 @@ def load_recording(bag: str | Path, *, topics: Mapping[str, str] = TOPICS, dof: 
         ft, tw, fc = (reader.arrays(topics[r]) for r in REQUIRED)
     except (BagError, KeyError, ValueError) as exc:
         raise BadBag(f"{bag}: a required topic cannot be decoded: {exc}") from exc
-    part, axis = ("force", _AXES[dof]) if dof < 3 else ("torque", _AXES[dof - 3])
-    # the driver types (issue 14) as well as lff's defaults: the F/T as WrenchStamped (its stamps are the
-    # device's timeline), the twist as Twist or TwistStamped, the command as WrenchStamped, Wrench or
-    # Float64MultiArray
-    f = _field(ft, (f"wrench.{part}.{axis}",), bag, topics["ft_wrench"])
-    lin = "linear" if dof < 3 else "angular"
-    v_tw = _field(tw, (f"{lin}.{axis}", f"twist.{lin}.{axis}"), bag, topics["device_twist"])
-    u_fc = _field(fc, (*_wrench_fields(part, axis), "data"), bag, topics["force_command"], dof)
+    # the driver types (issue 14) as well as lff's defaults (the F/T must be stamped: checked below)
+    f = _field(_wrench(ft, dof), "a wrench", bag, topics["ft_wrench"], ft)
+    v_tw = _field(_twist(tw, dof), "a Twist or TwistStamped", bag, topics["device_twist"], tw)
+    u_fc = _field(_wrench(fc, dof), "a WrenchStamped, Wrench or Float64MultiArray", bag, topics["force_command"], fc)
     ns = _stamp_ns(ft)
     if ns is None:
         raise BadBag(f"{bag}: {topics['ft_wrench']} messages carry no header stamps (identification puts the "
@@ -184,7 +166,7 @@ def load_recording(bag: str | Path, *, topics: Mapping[str, str] = TOPICS, dof: 
     if ap_topic in present:  # what the device applied, stamped as its F/T sample: exact pairing
         ap = reader.arrays(ap_topic)
         ap_ns = _stamp_ns(ap)
-        ap_u = next((ap[k] for k in _wrench_fields(part, axis) if k in ap), None)
+        ap_u = _wrench(ap, dof)
         if ap_ns is not None and ap_u is not None:
             o = np.argsort(ap_ns, kind="stable")
             ap_ns, ap_u = ap_ns[o], np.asarray(ap_u, dtype=np.float64)[o]
