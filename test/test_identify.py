@@ -110,9 +110,9 @@ def _synthetic_late(mass: float, damping: float, coulomb: float, *, late: float,
 def test_late_ticks_do_not_bias_the_fit(device: tuple[float, float, float], late: float) -> None:
     """Rows that span several periods (a loaded machine: 12 % of the sim's ticks late, seen in CI) are put
     on the uniform grid column by column at the times they describe; before, B of the 1.5 kg device came
-    out 9 % low at 12 % late rows and 14 % low at 30 %. With a few late rows (0.2 %, a quiet graph) every
-    grid point must take its own row's command: a grid point rounded a few ulp before its row's start took
-    the previous row's, and B of the 1.5 kg device came out 2x on a real bag."""
+    out 9 % low at 12 % late rows and 14 % low at 30 %. 0.2 %: a quiet graph's few late rows (the grid
+    rounding that once took the previous row's command is caught by test_the_grid_keeps_each_rows_command;
+    this fit did not show it)."""
     mass, damping, coulomb = device
     rec = _synthetic_late(mass, damping, coulomb, late=late)
     assert np.mean(np.diff(rec.t) > 1.5e-3) > 0.5 * late  # the recording really has long rows
