@@ -241,6 +241,8 @@ def test_compose_records_completely_with_the_tap_by_default(tmp_path, recorder: 
     assert summary["recorder"] == recorder, summary.get("recorder")
     if recorder == "tap":
         assert summary["tap"]["dropped"] == 0 and summary["tap"]["published"] > 0, summary["tap"]
+    else:  # the publishers outlived the recorder's acknowledgements (without: the bag lost its last 0.2-1.5 s)
+        assert summary["recorder_drain"]["unacked"] == [], summary["recorder_drain"]
     assert check_bag(bag) == []
     metrics = A.run_metrics(A.load_run(bag))
     want = summary["metrics"]

@@ -45,7 +45,29 @@ from .runs import (
 )
 from .summary import _rate
 
-__all__ = ["run_compose"]
+__all__ = ["run_compose", "drain_publishers"]
+
+RECORDER_DRAIN_S = 5.0  # bound of the wait for a DDS recorder's acknowledgements at the end of a run
+
+
+def drain_publishers(nodes: list[Any], timeout_s: float) -> dict[str, Any]:
+    """Wait until every reliable reader acknowledged what the nodes' publishers sent (rclpy
+    ``Publisher.wait_for_all_acked``), at most ``timeout_s`` in all; the topics still unacknowledged and
+    the time it took."""
+    from rclpy.duration import Duration
+
+    t0 = time.monotonic()
+    unacked: list[str] = []
+    for node in nodes:
+        for pub in list(getattr(node, "publishers", ())):
+            left = timeout_s - (time.monotonic() - t0)
+            try:
+                ok = left > 0 and pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9)))
+            except Exception:  # noqa: BLE001  (an RMW without it, a destroyed publisher)
+                ok = True
+            if not ok:
+                unacked.append(pub.topic_name)
+    return {"wait_s": time.monotonic() - t0, "unacked": sorted(set(unacked))}
 
 
 def run_compose(state: RunState) -> int:
@@ -167,6 +189,14 @@ def run_compose(state: RunState) -> int:
             for name, rep in state.extra["stop_fade"].items():
                 log(f"{name}: force command faded to 0 {rep.get('request_to_zero_ms') or float('nan'):.1f} ms after the "
                     f"stop request ({why}; bound {rep.get('bound_ms', float('nan')):.0f} ms), the loop still ticking")
+        if plan.recorder == "process" and cg.ok() and "recorder_failure" not in state.extra:
+            # a DDS recorder lags its publishers by up to their history (1 s); destroying them now would drop
+            # what it has not acknowledged yet (the bag lost its last 0.2-1.5 s): wait for its acks, bounded
+            state.extra["recorder_drain"] = drain_publishers(list(nodes.values()), timeout_s=RECORDER_DRAIN_S)
+            if state.extra["recorder_drain"]["unacked"]:
+                log(f"WARNING: the recorder did not acknowledge {len(state.extra['recorder_drain']['unacked'])} "
+                    f"topic(s) within {RECORDER_DRAIN_S:g} s; the bag misses their last samples: "
+                    + ", ".join(state.extra["recorder_drain"]["unacked"][:6]))
         elapsed = state.t_end - (state.t_run or state.t_start)
         for name, node in nodes.items():
             st = G.node_stats(node)

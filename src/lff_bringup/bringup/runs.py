@@ -135,7 +135,7 @@ def _recorder_params(plan: Plan, Parameter: Any) -> list[Any]:
     return [Parameter("bag", Parameter.Type.STRING, str(plan.args.record.resolve()))]
 
 
-RECORDER_NICE = 10
+RECORDER_NICE = 10  # the tap recorder's: the ring (~25 s) absorbs its stalls
 
 
 def _start_recorder_process(plan: Plan, tap: str | None = None) -> Any:
@@ -147,11 +147,16 @@ def _start_recorder_process(plan: Plan, tap: str | None = None) -> Any:
     exe = _recorder_exe() or "lff-recorder"
     cmd = [exe, "--ros-args", "-r", f"__node:={G.RECORDER.name}", "-p", f"bag:={plan.args.record.resolve()}",
            *(["-p", f"tap:={tap}"] if tap else []), *plan.ros_args]
+    # A DDS recorder (no tap) has only its readers' history (1 s) to absorb a stall: at nice 10 next to a
+    # 1.35-core control process its readers fell behind and lost up to 20 % of a 5 s run (the reader's
+    # KEEP_LAST evicting the oldest); it runs at nice 0, like `ros2 bag record`
+    nice = RECORDER_NICE if tap else 0
+
     def preexec() -> None:  # between fork and exec
         _pdeathsig()
         # never the control thread's SCHED_FIFO (a child inherits its forking thread's); a bulk writer
-        # fed by a ring yields to the loop: nice 10
-        reset_child_scheduling(RECORDER_NICE)
+        # fed by a ring yields to the loop
+        reset_child_scheduling(nice)
 
     return subprocess.Popen(cmd, env=child_env(plan.domain_id, executable=exe), start_new_session=True,
                             preexec_fn=preexec, stdin=subprocess.DEVNULL)

@@ -138,5 +138,5 @@ def build_summary(state: RunState) -> dict[str, Any]:
         "metrics": state.metrics,
         "record_dir": str(plan.args.record) if plan.args.record else None,
         **{k: v for k, v in state.extra.items() if k in ("escalations", "leftover_pids", "exits", "log_dir", "fault_grace", "stop_s",
-                                                   "stop_fade", "tap", "console_tap_stats", "recorder_failure", "rt")},
+                                                   "stop_fade", "tap", "console_tap_stats", "recorder_failure", "recorder_drain", "rt")},
     }
