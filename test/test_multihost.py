@@ -408,9 +408,14 @@ def _observe_role(kind: str, duration_s: float, out: str) -> int:
     return 0
 
 
-def forward_delay(obs_master: dict[str, Any], obs_slave: dict[str, Any]) -> dict[str, float]:
-    """The forward delay T_f with x_cmd(t) = x_m(t - T_f): the shift (0..80 ms, 0.25 ms steps) that
-    minimises the RMS difference over the run. A content-based estimate from both hosts' stamps."""
+def forward_delay(obs_master: dict[str, Any], obs_slave: dict[str, Any], window_s: float = 2.0) -> dict[str, float]:
+    """The forward delay T_f with x_cmd(t) = x_m(t - T_f): in each ``window_s`` of the run the shift
+    (0..80 ms, 0.25 ms steps) that minimises the RMS difference there; ``delay_s`` is their median. A
+    content-based estimate from both hosts' stamps. Per window, because a stall of the machine (a second
+    of late ticks on one emulated host) shifts the slave's x_cmd for a while: one fit over the whole run
+    then lands between the two delays with a poor residual (CI: 20.25 ms at 1.06 mm RMS, where the link
+    gave 16 ms at 0.22 mm in every quiet run); the windows show it (``window_delays_s``) and the median
+    is the delay the loop lived with."""
     import numpy as np
 
     tm = np.asarray(obs_master["series"]["t"], float)
@@ -422,14 +427,29 @@ def forward_delay(obs_master: dict[str, Any], obs_slave: dict[str, Any]) -> dict
     ok_m, ok_s = np.isfinite(xm), np.isfinite(xs)
     tm, xm, ts, xs = tm[ok_m], xm[ok_m], ts[ok_s], xs[ok_s]
     shifts = np.arange(0.0, 0.080, 0.00025)
-    best = (float("inf"), float("nan"))
-    for d in shifts:
-        sel = (ts - d >= tm[0]) & (ts - d <= tm[-1])
-        if sel.sum() < 1000:
-            continue
-        err = float(np.sqrt(np.mean((np.interp(ts[sel] - d, tm, xm) - xs[sel]) ** 2)))
-        best = min(best, (err, float(d)))
-    return {"delay_s": best[1], "rms_m": best[0], "amplitude_m": float(np.std(xm))}
+
+    def best(sel_all: np.ndarray, min_n: int) -> tuple[float, float]:
+        out = (float("inf"), float("nan"))
+        for d in shifts:
+            sel = sel_all & (ts - d >= tm[0]) & (ts - d <= tm[-1])
+            if sel.sum() < min_n:
+                continue
+            err = float(np.sqrt(np.mean((np.interp(ts[sel] - d, tm, xm) - xs[sel]) ** 2)))
+            out = min(out, (err, float(d)))
+        return out
+
+    windows = []
+    for t0 in np.arange(ts[0], ts[-1] - window_s / 2, window_s):
+        sel = (ts >= t0) & (ts < t0 + window_s)
+        # a window in which the operator held still says nothing about the delay
+        if sel.sum() >= 500 and np.std(xs[sel]) > 1e-3:
+            windows.append(best(sel, 500)[1])
+    whole_err, whole = best(np.ones(ts.size, bool), 1000)
+    delay = float(np.median(windows)) if windows else whole
+    sel = (ts - delay >= tm[0]) & (ts - delay <= tm[-1])
+    rms = float(np.sqrt(np.mean((np.interp(ts[sel] - delay, tm, xm) - xs[sel]) ** 2))) if sel.any() else float("nan")
+    return {"delay_s": delay, "rms_m": rms, "amplitude_m": float(np.std(xm)), "window_delays_s": windows,
+            "whole_run_delay_s": whole, "whole_run_rms_m": whole_err}
 
 
 # Nice level of the graph# Nice level of the graph's processes (LFF_MULTIHOST_NICE, default 0). On a machine shared with other
@@ -836,6 +856,7 @@ def test_split_across_delayed_lossy_link(topo, tmp_path, case):
     # + link (+ ~1-2 ms of tick phase and DDS)
     fwd = forward_delay(res["observe_master"], res["observe_slave"])
     expect = (0.015 if channel_delay is None else channel_delay) + 0.015
+    print(f"[multihost] {label} forward delay: {json.dumps(fwd)}")
     assert expect - 2e-3 <= fwd["delay_s"] <= expect + 5e-3, fwd
     # offline reference: the default config (channel 15 ms) with extra delay = this live loop's total
     ref = [_offline(e) for e in extras]
