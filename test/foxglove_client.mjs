@@ -23,7 +23,7 @@ const WebSocket = require("ws");
 
 const plan = JSON.parse(planText);
 const timeoutMs = (plan.timeout_s ?? 20) * 1000;
-const report = { server_info: null, channels: [], services: [], counts: {}, first_ms: {}, kept: {}, window_s: 0,
+const report = { server_info: null, channels: [], services: [], counts: {}, window_stamps: {}, first_ms: {}, kept: {}, window_s: 0,
                  params_all: [], params_get: [], sets: [], calls: [], status: [], param_updates: [] };
 
 // a piped stdout is written asynchronously: exit only once the report is flushed
@@ -69,7 +69,12 @@ client.on("serviceCallResponse", (r) => emit("serviceCallResponse", r));
 client.on("serviceCallFailure", (f) => emit("serviceCallResponse", f));
 client.on("message", (m) => {
   const topic = subs.get(m.subscriptionId);
-  if (counting) report.counts[topic] = (report.counts[topic] ?? 0) + 1;
+  if (counting) {
+    report.counts[topic] = (report.counts[topic] ?? 0) + 1;
+    // the log times (header stamps) of the first and last message counted: the graph's span of the window
+    const w = (report.window_stamps[topic] ??= [m.timestamp.toString(), m.timestamp.toString()]);
+    w[1] = m.timestamp.toString();
+  }
   if (!(topic in report.first_ms)) report.first_ms[topic] = Date.now() - t0;
   const keep = plan.keep?.[topic] ?? 0;
   const kept = (report.kept[topic] ??= []);

@@ -236,15 +236,27 @@ def test_lists_the_lff_channels_and_sends_every_master_state(rig: Rig) -> None:
         assert ch["schema"] == schemas[topic][1]
         assert "MSG: std_msgs/Header" in ch["schema"]  # the dependencies are concatenated, as rosbag2 stores them
     assert {s["name"] for s in report["services"]} == {SERVICE_PREFIX + op for op in ("estop", "reset", "start")}
-    # every sample at the graph's rate: 1 kHz per state topic (the console drains them all, the bridge sends them all)
+    # every sample the graph published, at its rate (1 kHz per state topic on a quiet machine): the console
+    # drains them all, the bridge sends them all. Judged against what the graph published in the window (the
+    # seqs of its MasterState, 841-881 Hz on a loaded CI machine), not against a fixed 1 kHz
     rates = {t: report["counts"].get(t, 0) / report["window_s"] for t in STATE_TOPICS}
-    print(f"messages per second received by the Foxglove client: {rates}")
-    assert all(r > 900.0 for r in rates.values()), rates
+    w0, w1 = (int(x) for x in report["window_stamps"]["/lff/master/state"])
+    kept = report["kept"]["/lff/master/state"]
+    msgs = [deserialize_message(bytes.fromhex(k["hex"]), lff_msgs.MasterState) for k in kept]
+    in_window = [m for k, m in zip(kept, msgs) if w0 <= int(k["timestamp"]) <= w1]
+    graph_hz = (len(in_window) - 1) / max(1e-9, (w1 - w0) * 1e-9)
+    print(f"messages per second received by the Foxglove client: {rates}; the graph published MasterState at "
+          f"{graph_hz:.1f} Hz (seq {in_window[0].seq}..{in_window[-1].seq})")
+    assert len(kept) < 5000, len(kept)  # the kept ones cover the window
+    n_master = report["counts"]["/lff/master/state"]
+    assert n_master == len(in_window) == int(in_window[-1].seq) - int(in_window[0].seq) + 1, (
+        n_master, len(in_window), in_window[0].seq, in_window[-1].seq)
+    assert graph_hz > 500.0, graph_hz  # the loop ran (its own rate is test_bringup's and the benchmarks')
+    for t in STATE_TOPICS:  # published by the same ticks
+        assert report["counts"].get(t, 0) >= 0.95 * n_master, (t, report["counts"], n_master)
     assert report["counts"].get("/lff/channel/stats", 0) >= 1  # 1 Hz
     # the payloads decode into MasterState (rclpy), seq without a gap, the header stamp as log time
-    kept = report["kept"]["/lff/master/state"]
-    assert len(kept) > 0.9 * 1000 * window, len(kept)
-    msgs = [deserialize_message(bytes.fromhex(k["hex"]), lff_msgs.MasterState) for k in kept]
+    assert len(kept) > 0.5 * 1000 * window, len(kept)
     seqs = [int(m.seq) for m in msgs]
     assert seqs == list(range(seqs[0], seqs[0] + len(seqs))), [b - a for a, b in itertools.pairwise(seqs) if b - a != 1][:10]
     assert {m.state for m in msgs} == {"active"}
