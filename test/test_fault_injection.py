@@ -251,6 +251,7 @@ def _check_outputs(rec: fi.Recorder, label: str) -> dict[str, Any]:
     _rx, stamps, u = rec.wrench_series(fi.T_CMD)
     ms, ss = _master_states(rec), _slave_states(rec)
     assert u.size > 1000, f"{label}: only {u.size} force commands recorded"
+    assert ss["t"].size > 0 and ms["t"].size > 0, f"{label}: probe counts {({t: rec.count(t) for t in rec.data})}"
     assert np.all(np.isfinite(u)), f"{label}: non-finite force command"
     peak = float(np.max(np.abs(u)))
     assert peak <= FORCE_LIMIT_N + 1e-9, f"{label}: |force command| {peak} N beyond limits.force"
@@ -627,8 +628,12 @@ def test_killed_slave_process_master_fades_to_the_fallback(ros, bringups) -> Non
     try:
         _wait_line(master, ex, "running", 60.0)
         _wait_line(slave, ex, "running", 60.0)
-        # the trajectory moving (its first stroke), the master active and commanding a force
-        assert fi.spin_until(ex, lambda: rec.count(fi.T_TARGET) > 2500 and _moving(rec), 30.0)
+        # the trajectory moving (its first stroke), the master active and commanding a force, and this probe
+        # receiving the slave process too (it once had discovered only the master side's process when the
+        # slave was killed 2.5 s in, and recorded no SlaveState: a participant missed on its first
+        # announcements is seen at the next one, seconds later)
+        assert fi.spin_until(ex, lambda: rec.count(fi.T_TARGET) > 2500 and _moving(rec)
+                             and rec.count(fi.T_SLAVE_STATE) > 500, 30.0), {t: rec.count(t) for t in rec.data}
         ms0 = rec.messages(fi.T_MASTER_STATE, MasterState)[-1]
         pid = slave.child_pid("slave")
         t_kill = time.time()
@@ -707,7 +712,8 @@ def test_killed_slave_in_one_isolated_bringup_leaves_a_faded_command(ros, bringu
     ex.add_node(rec.node)
     try:
         _wait_line(b, ex, "running", 60.0)
-        assert fi.spin_until(ex, lambda: rec.count(fi.T_TARGET) > 2500 and _moving(rec), 30.0), _probe_view(rec, b)
+        assert fi.spin_until(ex, lambda: rec.count(fi.T_TARGET) > 2500 and _moving(rec)
+                             and rec.count(fi.T_SLAVE_STATE) > 500, 30.0), _probe_view(rec, b)
         pid = b.child_pid("slave")
         master_pid = b.child_pid("master_controller")
         device_pid = b.child_pid("master_device_sim")
