@@ -127,8 +127,8 @@ def test_every_project_spec_default_validates() -> None:
             assert s.description, f"{node}.{s.name} has no description"
 
 
-@pytest.mark.xfail(strict=True, reason="paramspec: integer arrays truncate non-integral numbers (3.5 -> 3) "
-                   "instead of rejecting them as the scalar int kind does")
 def test_integer_array_rejects_non_integral_numbers() -> None:
-    with pytest.raises(ParamValueError):
+    # as the scalar int kind: 3.5 is refused with the reason, not truncated to 3
+    with pytest.raises(ParamValueError, match="expected a list of integers, got 3.5"):
         validate_value(IDS, [1, 3.5])
+    assert validate_value(IDS, [1, 3.0]) == [1, 3]

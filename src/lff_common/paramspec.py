@@ -100,7 +100,12 @@ def validate_value(spec: ParamSpec, value: Any) -> Value:
         return list(value)
     if not all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in value):
         raise ParamValueError(f"{spec.name}: expected a list of finite numbers")
-    return [int(x) for x in value] if kind == "integer_array" else [float(x) for x in value]
+    if kind == "integer_array":
+        bad = [x for x in value if not float(x).is_integer()]
+        if bad:  # as the scalar int kind: 3.5 is refused, not truncated to 3
+            raise ParamValueError(f"{spec.name}: expected a list of integers, got {bad[0]!r}")
+        return [int(x) for x in value]
+    return [float(x) for x in value]
 
 
 def resolve(specs: Iterable[ParamSpec], overrides: Mapping[str, Any] | None = None, *, strict: bool = True) -> dict[str, Value]:
