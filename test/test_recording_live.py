@@ -28,6 +28,7 @@ pytest.importorskip("rclpy")
 pytest.importorskip("mcap")
 
 import fault_injector as fi  # noqa: E402
+from live_helpers import starved_loops  # noqa: E402
 from lff_bringup.bag import check_bag, read_metadata_yaml, recover  # noqa: E402
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
@@ -177,19 +178,17 @@ def _contact(rec: Any) -> bool:
     return len(last) == 5 and all(deserialize_message(b, SlaveState).f_e[0] > 5.0 for _t, b in last)
 
 
-# Isolated: the zero itself came 51-54 ms after the signal in every run seen, but on the shared 2-core
-# machine (five real-time processes, this test's probe, other sessions' work) the probe's view of the
-# stream was not reliable enough to judge "a command every period" (18 of 20 samples in the window,
-# runs where contact was not reached in time); known open point (issue 15 note), reported, not gating.
-_ISOLATE_FLAKY = pytest.mark.xfail(strict=False, reason="isolated layout on a shared 2-core machine: the "
-                                   "probe's view of the stream (see the comment above)")
+# Isolated: the zero came 51-54 ms after the signal in every run seen. These cases were a non-strict xfail
+# ("the probe's view of the stream") while the test forced --rt-priority 50 on the isolated graph: four
+# real-time processes on 2 cores took the kernel's whole RT budget, and the probe saw no command at all
+# after the signal in 4 of 5 runs of [--isolate-2-True]. With bringup's auto (normal scheduling there)
+# 9 of 9 passed; they gate now, and a run whose loops were starved (live_helpers.starved_loops) is
+# reported as an xfail with its numbers.
 
 
 @pytest.mark.parametrize("layout,signum,record", [
     ("--compose", signal.SIGINT, True), ("--compose", signal.SIGTERM, True), ("--compose", signal.SIGINT, False),
-    pytest.param("--isolate", signal.SIGINT, True, marks=_ISOLATE_FLAKY),
-    pytest.param("--isolate", signal.SIGTERM, True, marks=_ISOLATE_FLAKY),
-    pytest.param("--isolate", signal.SIGTERM, False, marks=_ISOLATE_FLAKY)])
+    ("--isolate", signal.SIGINT, True), ("--isolate", signal.SIGTERM, True), ("--isolate", signal.SIGTERM, False)])
 def test_a_stop_in_contact_fades_the_command_while_the_loop_ticks(tmp_path: Path, layout: str, signum: int,
                                                                  record: bool) -> None:
     """The command stream as a reliable reader of the force command sees it (this test's probe): from the
@@ -203,7 +202,10 @@ def test_a_stop_in_contact_fades_the_command_while_the_loop_ticks(tmp_path: Path
 
     domain = _domain()
     rec_args = ["--record", str(tmp_path / "bag")] if record else []
-    rt = _rt_args()
+    # isolated: bringup's own --rt-priority auto (four processes on 2 cores: normal scheduling; forced to 50
+    # they took the kernel's whole RT budget and this probe saw no command at all after the signal in 4 of 5
+    # runs); composed: one real-time process, as the main job runs it
+    rt = _rt_args() if layout == "--compose" else []
     b = fi.Bringup([layout, *rec_args, "--domain-id", str(domain), "--no-metrics", *rt], tmp_path / "run", domain)
     if rt:  # the probe below the loop (50) but above the rest of the machine, so its reliable reader keeps up
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
@@ -235,7 +237,7 @@ def test_a_stop_in_contact_fades_the_command_while_the_loop_ticks(tmp_path: Path
     # at first touch the master's command was seen as low as 0.93 N
     assert np.abs(u[before][-20:]).max() > 0.5, ("the command was not in contact when the signal came", u[before][-20:])
     zero = np.flatnonzero((t >= t_signal) & (u == 0.0))
-    assert zero.size, "no exact zero after the signal"
+    assert zero.size, ("no exact zero after the signal", u[t >= t_signal][-10:], b.stderr[-4000:])
     t_zero = t[zero[0]]
     fade = (t >= t_signal - PERIOD_S) & (t <= t_zero)
     gaps = np.diff(t[fade])
@@ -249,6 +251,11 @@ def test_a_stop_in_contact_fades_the_command_while_the_loop_ticks(tmp_path: Path
     else:
         # isolated: bringup forwards the signal to the master's process (one more hop), and four processes
         # on two cores have stalls of their own (PLATFORM.md: 2-12 % late ticks) that are not the stop's
+        kept_time = (t_zero - t_signal <= FADE_TIME_S + PERIOD_S + ISOLATE_FORWARD_S
+                     and gaps.size >= 20 and gaps.max() <= ISOLATE_STALL_S)
+        summary_path = tmp_path / "bag" / "summary.json" if record else b.summary_path  # --record writes it there
+        if not kept_time and (starved := starved_loops(json.loads(summary_path.read_text()))):
+            pytest.xfail(f"isolated loops starved (rate Hz, longest period ms, late fraction): {starved}; {row}")
         assert t_zero - t_signal <= FADE_TIME_S + PERIOD_S + ISOLATE_FORWARD_S, row
         assert gaps.size >= 20 and gaps.max() <= ISOLATE_STALL_S, row
     assert np.all(u[t >= t_zero] == 0.0), "a non-zero command after the zero"
