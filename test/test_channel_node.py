@@ -52,6 +52,7 @@ DELAY_S = 0.015
 P50_TOL_S = 2.0e-3
 P99_MAX_EXTRA_S = 8.0e-3
 EARLY_TOL_S = 0.5e-3 + 0.05e-3
+STALL_S = 0.1  # a gap this long in a 1 kHz stream: a process did not run (live_helpers.STALL_MS)
 
 
 def _child_env() -> dict[str, str]:
@@ -248,7 +249,20 @@ def test_live_delay_change_takes_effect(channel: tuple[subprocess.Popen, Harness
         assert harness.spin_until(lambda: sum(s.t_send > settle for s in harness.samples) >= 500, 3.0)
         after = [s.delay for s in harness.samples if s.t_send > settle]
         assert abs(_percentile(after, 50) - DELAY_S) <= P50_TOL_S
-        assert max(s.delay for s in harness.samples if s.t_send > t_applied) <= new_delay + P99_MAX_EXTRA_S
+        tail = [s for s in harness.samples if s.t_send > t_applied]
+        worst = max(s.delay for s in tail)
+        if worst > new_delay + P99_MAX_EXTRA_S:
+            # a process that did not run (this one: a gap in its own 1 kHz sends; the channel: a gap in what
+            # it delivered beyond the old delay's FIFO hold) delays every message in flight: the machine,
+            # not the FIFO (CI once: one 214 ms outlier); a hold by the channel itself fails as before
+            gap_send = max(b.t_send - a.t_send for a, b in zip(tail, tail[1:]))
+            recv = sorted(s.t_recv for s in tail)
+            gap_recv = max(b - a for a, b in zip(recv, recv[1:]))
+            if max(gap_send, gap_recv - new_delay) > STALL_S:
+                pytest.xfail(f"a process stalled: worst delay {worst * 1e3:.1f} ms, longest gap between sends "
+                             f"{gap_send * 1e3:.1f} ms, between receipts {gap_recv * 1e3:.1f} ms (> {STALL_S * 1e3:.0f} ms "
+                             f"beyond the {new_delay * 1e3:.0f} ms hold)")
+        assert worst <= new_delay + P99_MAX_EXTRA_S, worst
     finally:
         harness.publishing = False
     assert harness.get_param("forward.delay_s").double_value == pytest.approx(DELAY_S)
