@@ -31,7 +31,7 @@ from rclpy.experimental import EventsExecutor  # noqa: E402
 
 from lff_common.qos import CONTROL_PUB_QOS, CONTROL_SUB_QOS, RELAY_SUB_QOS  # noqa: E402
 
-from live_helpers import DOMAIN_ID, child_env  # noqa: E402
+from live_helpers import DOMAIN_ID, STALL_MS, child_env  # noqa: E402
 
 pytestmark = pytest.mark.ros
 
@@ -52,7 +52,6 @@ DELAY_S = 0.015
 P50_TOL_S = 2.0e-3
 P99_MAX_EXTRA_S = 8.0e-3
 EARLY_TOL_S = 0.5e-3 + 0.05e-3
-STALL_S = 0.1  # a gap this long in a 1 kHz stream: a process did not run (live_helpers.STALL_MS)
 
 
 def _child_env() -> dict[str, str]:
@@ -258,9 +257,9 @@ def test_live_delay_change_takes_effect(channel: tuple[subprocess.Popen, Harness
             gap_send = max(b.t_send - a.t_send for a, b in zip(tail, tail[1:]))
             recv = sorted(s.t_recv for s in tail)
             gap_recv = max(b - a for a, b in zip(recv, recv[1:]))
-            if max(gap_send, gap_recv - new_delay) > STALL_S:
+            if max(gap_send, gap_recv - new_delay) * 1e3 > STALL_MS:
                 pytest.xfail(f"a process stalled: worst delay {worst * 1e3:.1f} ms, longest gap between sends "
-                             f"{gap_send * 1e3:.1f} ms, between receipts {gap_recv * 1e3:.1f} ms (> {STALL_S * 1e3:.0f} ms "
+                             f"{gap_send * 1e3:.1f} ms, between receipts {gap_recv * 1e3:.1f} ms (> {STALL_MS:.0f} ms "
                              f"beyond the {new_delay * 1e3:.0f} ms hold)")
         assert worst <= new_delay + P99_MAX_EXTRA_S, worst
     finally:

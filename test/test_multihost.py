@@ -428,15 +428,15 @@ def forward_delay(obs_master: dict[str, Any], obs_slave: dict[str, Any], window_
     tm, xm, ts, xs = tm[ok_m], xm[ok_m], ts[ok_s], xs[ok_s]
     shifts = np.arange(0.0, 0.080, 0.00025)
 
+    def rms_at(d: float, sel_all: np.ndarray, min_n: int) -> float:  # inf: fewer than min_n samples overlap
+        sel = sel_all & (ts - d >= tm[0]) & (ts - d <= tm[-1])
+        if sel.sum() < min_n:
+            return float("inf")
+        return float(np.sqrt(np.mean((np.interp(ts[sel] - d, tm, xm) - xs[sel]) ** 2)))
+
     def best(sel_all: np.ndarray, min_n: int) -> tuple[float, float]:
-        out = (float("inf"), float("nan"))
-        for d in shifts:
-            sel = sel_all & (ts - d >= tm[0]) & (ts - d <= tm[-1])
-            if sel.sum() < min_n:
-                continue
-            err = float(np.sqrt(np.mean((np.interp(ts[sel] - d, tm, xm) - xs[sel]) ** 2)))
-            out = min(out, (err, float(d)))
-        return out
+        fits = [(rms_at(float(d), sel_all, min_n), float(d)) for d in shifts]
+        return min((f for f in fits if np.isfinite(f[0])), default=(float("inf"), float("nan")))
 
     windows = []
     for t0 in np.arange(ts[0], ts[-1] - window_s / 2, window_s):
@@ -446,8 +446,7 @@ def forward_delay(obs_master: dict[str, Any], obs_slave: dict[str, Any], window_
             windows.append(best(sel, 500)[1])
     whole_err, whole = best(np.ones(ts.size, bool), 1000)
     delay = float(np.median(windows)) if windows else whole
-    sel = (ts - delay >= tm[0]) & (ts - delay <= tm[-1])
-    rms = float(np.sqrt(np.mean((np.interp(ts[sel] - delay, tm, xm) - xs[sel]) ** 2))) if sel.any() else float("nan")
+    rms = rms_at(delay, np.ones(ts.size, bool), 1)
     return {"delay_s": delay, "rms_m": rms, "amplitude_m": float(np.std(xm)), "window_delays_s": windows,
             "whole_run_delay_s": whole, "whole_run_rms_m": whole_err}
 

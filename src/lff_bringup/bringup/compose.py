@@ -192,11 +192,10 @@ def run_compose(state: RunState) -> int:
         if plan.recorder == "process" and cg.ok() and "recorder_failure" not in state.extra:
             # a DDS recorder lags its publishers by up to their history (1 s); destroying them now would drop
             # what it has not acknowledged yet (the bag lost its last 0.2-1.5 s): wait for its acks, bounded
-            state.extra["recorder_drain"] = drain_publishers(list(nodes.values()), timeout_s=RECORDER_DRAIN_S)
-            if state.extra["recorder_drain"]["unacked"]:
-                log(f"WARNING: the recorder did not acknowledge {len(state.extra['recorder_drain']['unacked'])} "
-                    f"topic(s) within {RECORDER_DRAIN_S:g} s; the bag misses their last samples: "
-                    + ", ".join(state.extra["recorder_drain"]["unacked"][:6]))
+            drain = state.extra["recorder_drain"] = drain_publishers(list(nodes.values()), timeout_s=RECORDER_DRAIN_S)
+            if drain["unacked"]:
+                log(f"WARNING: the recorder did not acknowledge {len(drain['unacked'])} topic(s) within "
+                    f"{RECORDER_DRAIN_S:g} s; the bag misses their last samples: " + ", ".join(drain["unacked"][:6]))
         elapsed = state.t_end - (state.t_run or state.t_start)
         for name, node in nodes.items():
             st = G.node_stats(node)
