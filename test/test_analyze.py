@@ -233,7 +233,7 @@ def test_bag_of_a_bringup_run_gives_its_summary_metrics(tmp_path) -> None:
 def test_compose_records_completely_with_the_tap_by_default(tmp_path, recorder: str) -> None:
     """``lff-bringup --record`` (compose) records through the bag tap by default (``--recorder process``:
     the DDS recorder process): the bag is complete and well-formed and its metrics agree with the
-    summary's (the DDS recorder is a RELIABLE reader of publishers with 1 s of history, the tap a ring that
+    summary's (the DDS recorder is a RELIABLE reader of publishers with 5 s of history, the tap a ring that
     counts what it drops, so nothing should be lost on a quiet machine; the tolerance allows a few samples)."""
     bag = tmp_path / "bringup_run"
     extra = [] if recorder == "tap" else ["--recorder", "process"]

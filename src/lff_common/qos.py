@@ -1,9 +1,12 @@
 """QoS profiles of the lff graph, chosen for a 1 kHz control loop (see README, "QoS").
 
-- Control data (wrenches, twists, energies at 1 kHz): publishers are RELIABLE / KEEP_LAST 1000 (1 s at
-  1 kHz), so a RELIABLE reader (the bag recorder) that falls behind by up to a second still gets every
-  sample (with depth 10 a recorder process on a saturated machine lost ~10 % of a topic); the history
-  costs memory only, the writer never blocks on it; the control subscribers are BEST_EFFORT /
+- Control data (wrenches, twists, energies at 1 kHz): publishers are RELIABLE / KEEP_LAST 5000 (5 s at
+  1 kHz), so a RELIABLE reader (the bag recorder) that falls behind by up to 5 s still gets every sample
+  (with depth 10 a recorder process on a saturated machine lost ~10 % of a topic; with depth 1000 a DDS
+  recorder process lost runs of 2-60 samples, up to 18 % of a 5 s run, whenever the 2 cores were busy
+  for a second: 1 of 3 runs with a 3 s two-process CPU hog, 0 of 4 with depth 5000, and the control
+  process' resident memory did not change measurably, 230-235 MB); the history costs memory only, the
+  writer never blocks on it; the control subscribers are BEST_EFFORT /
   KEEP_LAST, so a lost sample is never retransmitted late (a 1 kHz loop wants the newest value, and
   reliable retransmission over a lossy link turns 1 % loss into 100+ ms latency tails). DDS matches a
   RELIABLE writer with a BEST_EFFORT reader; the reverse would not match.
@@ -53,7 +56,7 @@ def configure_middleware(environ: MutableMapping[str, str] | None = None) -> str
     return env.setdefault(PUBLICATION_MODE_VAR, "SYNCHRONOUS")
 
 CONTROL_PUB_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+    history=HistoryPolicy.KEEP_LAST, depth=5000, reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
 )
 CONTROL_SUB_QOS = QoSProfile(
@@ -65,7 +68,7 @@ RELAY_SUB_QOS = QoSProfile(
     durability=DurabilityPolicy.VOLATILE,
 )
 RECORDER_SUB_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+    history=HistoryPolicy.KEEP_LAST, depth=5000, reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
 )
 LATCHED_QOS = QoSProfile(

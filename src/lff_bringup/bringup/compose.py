@@ -47,7 +47,7 @@ from .summary import _rate
 
 __all__ = ["run_compose", "drain_publishers"]
 
-RECORDER_DRAIN_S = 5.0  # bound of the wait for a DDS recorder's acknowledgements at the end of a run
+RECORDER_DRAIN_S = 10.0  # bound of the wait for a DDS recorder's acknowledgements at the end of a run
 
 
 def drain_publishers(nodes: list[Any], timeout_s: float) -> dict[str, Any]:
@@ -190,7 +190,7 @@ def run_compose(state: RunState) -> int:
                 log(f"{name}: force command faded to 0 {rep.get('request_to_zero_ms') or float('nan'):.1f} ms after the "
                     f"stop request ({why}; bound {rep.get('bound_ms', float('nan')):.0f} ms), the loop still ticking")
         if plan.recorder == "process" and cg.ok() and "recorder_failure" not in state.extra:
-            # a DDS recorder lags its publishers by up to their history (1 s); destroying them now would drop
+            # a DDS recorder lags its publishers by up to their history (5 s); destroying them now would drop
             # what it has not acknowledged yet (the bag lost its last 0.2-1.5 s): wait for its acks, bounded
             drain = state.extra["recorder_drain"] = drain_publishers(list(nodes.values()), timeout_s=RECORDER_DRAIN_S)
             if drain["unacked"]:

@@ -147,7 +147,7 @@ def _start_recorder_process(plan: Plan, tap: str | None = None) -> Any:
     exe = _recorder_exe() or "lff-recorder"
     cmd = [exe, "--ros-args", "-r", f"__node:={G.RECORDER.name}", "-p", f"bag:={plan.args.record.resolve()}",
            *(["-p", f"tap:={tap}"] if tap else []), *plan.ros_args]
-    # A DDS recorder (no tap) has only its readers' history (1 s) to absorb a stall: at nice 10 next to a
+    # A DDS recorder (no tap) has only its readers' history (5 s) to absorb a stall: at nice 10 next to a
     # 1.35-core control process its readers fell behind and lost up to 20 % of a 5 s run (the reader's
     # KEEP_LAST evicting the oldest); it runs at nice 0, like `ros2 bag record`
     nice = RECORDER_NICE if tap else 0

@@ -89,7 +89,7 @@ class StateReader:
         )
 
         # RELIABLE with a deep history, as the recorder reads them: a sample is lost only if the console
-        # falls a whole history (1 s) behind; BEST_EFFORT lost a few samples under load here (issue 12:
+        # falls a whole history (5 s) behind; BEST_EFFORT lost a few samples under load here (issue 12:
         # every sample reaches the browser) for no measurable gain in the loop's timing
         state_qos = RECORDER_SUB_QOS
 
