@@ -18,10 +18,11 @@ Middleware: :func:`configure_middleware` (called by every lff process before ``r
 publish synchronously, unless ``RMW_FASTRTPS_PUBLICATION_MODE`` is already set. rmw_fastrtps 8 (Jazzy)
 publishes asynchronously by default: every ``publish`` queues the sample and wakes a writer thread,
 which then serves each remote reader. With a DDS recorder process on the 1 kHz topics, that thread and
-the event thread cost the composed control process 0.54 of its 1.27 cores, and the late ticks of its
-loop reached the 9-13 % that issue 15 measured. Published synchronously (the sample goes to shared
-memory or UDP in the publishing thread, with no hand-off), the same run used 0.76 cores and ran at the
-rclpy floor's late fraction. The control thread itself did not get dearer (0.53 -> 0.50 cores). The Fast
+the event thread cost the composed control process 0.54 of its 1.27 cores (issue 15 measured 9-13 %
+late ticks for that layout). Published synchronously (the sample goes to shared memory or UDP in the
+publishing thread, with no hand-off), the same run used 0.76 cores, its loop 0.41-0.59 % late ticks at
+996-997 Hz (1.5-12.7 % over three rounds of bench_graph's compose+dds-record, load 0.6-1.7). The control
+thread itself did not get dearer (0.53 -> 0.50 cores). The Fast
 DDS documentation says the same: synchronous "typically yields higher throughput rates at lower
 latencies", and it is Fast DDS 3's default. KEEP_LAST writers never block on a slow reader in either mode.
 """
@@ -54,6 +55,7 @@ def configure_middleware(environ: MutableMapping[str, str] | None = None) -> str
     why lff publishes synchronously."""
     env = os.environ if environ is None else environ
     return env.setdefault(PUBLICATION_MODE_VAR, "SYNCHRONOUS")
+
 
 CONTROL_PUB_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST, depth=5000, reliability=ReliabilityPolicy.RELIABLE,
