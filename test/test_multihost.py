@@ -443,7 +443,9 @@ def forward_delay(obs_master: dict[str, Any], obs_slave: dict[str, Any], window_
         sel = (ts >= t0) & (ts < t0 + window_s)
         # a window in which the operator held still says nothing about the delay
         if sel.sum() >= 500 and np.std(xs[sel]) > 1e-3:
-            windows.append(best(sel, 500)[1])
+            d = best(sel, 500)[1]
+            if np.isfinite(d):  # nan: under 500 samples overlap the master's series at every shift (the first
+                windows.append(d)  # window, when the slave's observer started first: CI once, a nan median)
     whole_err, whole = best(np.ones(ts.size, bool), 1000)
     delay = float(np.median(windows)) if windows else whole
     rms = rms_at(delay, np.ones(ts.size, bool), 1)
@@ -451,7 +453,29 @@ def forward_delay(obs_master: dict[str, Any], obs_slave: dict[str, Any], window_
             "whole_run_delay_s": whole, "whole_run_rms_m": whole_err}
 
 
-# Nice level of the graph# Nice level of the graph's processes (LFF_MULTIHOST_NICE, default 0). On a machine shared with other
+def _series(t, x) -> dict[str, Any]:
+    return {"series": {"t": list(t), "x": list(x)}}
+
+
+def test_forward_delay_of_a_slave_series_that_starts_first():
+    """The content-based delay estimate: x_cmd = x_m delayed 15 ms, the slave's observer started 1.6 s
+    before the master's (its first 2 s window overlaps the master's series by under 500 samples at every
+    shift: that window is skipped, not a nan median); and a 0.5 s stall window that shifts x_cmd by 40 ms
+    does not move the median."""
+    import numpy as np
+
+    tm = np.arange(1.6, 14.0, 0.001)
+    ts = np.arange(0.0, 14.0, 0.001)
+    xm = 0.05 * np.sin(2 * np.pi * 0.5 * tm)
+    delay = np.where((ts > 8.0) & (ts < 8.5), 0.040, 0.015)
+    xs = 0.05 * np.sin(2 * np.pi * 0.5 * (ts - delay))
+    fwd = forward_delay(_series(tm, xm), _series(ts, xs))
+    assert fwd["delay_s"] == pytest.approx(0.015, abs=0.5e-3), fwd
+    assert all(np.isfinite(fwd["window_delays_s"])) and len(fwd["window_delays_s"]) == 6, fwd["window_delays_s"]
+    assert fwd["rms_m"] < 5e-3, fwd
+
+
+# Nice level of the graph's processes (LFF_MULTIHOST_NICE, default 0). On a machine shared with other
 # load, e.g. -5 gives the emulated hosts priority, as if they had CPUs of their own; CI runs alone.
 _NICE = int(os.environ.get("LFF_MULTIHOST_NICE", "0") or 0)
 # SCHED_FIFO priority of the graph's processes (lff-bringup --rt-priority; LFF_MULTIHOST_RT, default 50,
