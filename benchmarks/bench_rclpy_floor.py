@@ -7,10 +7,7 @@ real message types (canned serialized bytes, published through the rcl handle's 
 nodes do) and the same raw subscriptions (the channel republishes each of its 7 relayed topics on arrival;
 the other callbacks only keep the bytes). Nothing else runs in the callbacks, so what this measures is
 what rclpy and DDS alone cost, and the best on-time fraction any Python node code could reach in the
-default layout on this machine. The middleware is configured as in every lff process
-(:func:`lff_common.qos.configure_middleware`: Fast DDS publishing synchronously unless
-``RMW_FASTRTPS_PUBLICATION_MODE`` says otherwise), so the ratios of ``bench_graph.py`` compare like with like
-(measured here, 10 s each: asynchronous 0.56 % late at 0.51 cores, synchronous 0.21 % at 0.41 cores).
+default layout on this machine.
 
 ``python benchmarks/bench_rclpy_floor.py [--duration S] [--executor events|single]``. Prints per timer:
 rate, period p50/p99/max, ticks later than 1.5 ms; the process CPU in cores; the issue-3 targets that
@@ -53,10 +50,9 @@ def main() -> int:
     from rclpy.task import Future
 
     from lff_channel.params import DEFAULT_TOPICS
-    from lff_common.qos import CONTROL_PUB_QOS, CONTROL_SUB_QOS, RELAY_SUB_QOS, configure_middleware
+    from lff_common.qos import CONTROL_PUB_QOS, CONTROL_SUB_QOS, RELAY_SUB_QOS
 
     ctx = Context()
-    configure_middleware()
     rclpy.init(context=ctx)
     if args.executor == "events":
         from rclpy.experimental import EventsExecutor

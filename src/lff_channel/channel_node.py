@@ -457,8 +457,6 @@ def main(args: list[str] | None = None) -> None:
     from rclpy.signals import SignalHandlerOptions
 
     stop = _install_stop_handler()
-    from lff_common.qos import configure_middleware
-    configure_middleware()  # Fast DDS publishing synchronously (lff_common.qos)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO if stop is not None else None)
     node: ChannelNode | None = None
     executor = None

@@ -464,8 +464,6 @@ def run_node(factory: Callable[[], Any], args: list[str] | None = None) -> None:
     if threading.current_thread() is threading.main_thread():
         for signum in (signal.SIGINT, signal.SIGTERM):
             previous[signum] = signal.signal(signum, lambda *_: stop.set())
-    from lff_common.qos import configure_middleware
-    configure_middleware()  # Fast DDS publishing synchronously (lff_common.qos)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     executor = None

@@ -14,23 +14,17 @@
   not overwritten before the callback runs.
 - Commands of state (e-stop): RELIABLE + TRANSIENT_LOCAL (latched), depth 1.
 
-Middleware: :func:`configure_middleware` (called by every lff process before ``rclpy.init``) makes Fast DDS
-publish synchronously, unless ``RMW_FASTRTPS_PUBLICATION_MODE`` is already set. rmw_fastrtps 8 (Jazzy)
-publishes asynchronously by default: every ``publish`` queues the sample and wakes a writer thread,
-which then serves each remote reader. With a DDS recorder process on the 1 kHz topics, that thread and
-the event thread cost the composed control process 0.54 of its 1.27 cores (issue 15 measured 9-13 %
-late ticks for that layout). Published synchronously (the sample goes to shared memory or UDP in the
-publishing thread, with no hand-off), the same run used 0.76 cores, its loop 0.41-0.59 % late ticks at
-996-997 Hz (1.5-12.7 % over three rounds of bench_graph's compose+dds-record, load 0.6-1.7). The control
-thread itself did not get dearer (0.53 -> 0.50 cores). The Fast
-DDS documentation says the same: synchronous "typically yields higher throughput rates at lower
-latencies", and it is Fast DDS 3's default. KEEP_LAST writers never block on a slow reader in either mode.
+Middleware: lff relies on Fast DDS publishing synchronously (the sample goes to shared memory or UDP in
+the publishing thread). That is rmw_fastrtps' default since Humble (ros2/rmw_fastrtps#571), and the Jazzy
+wheels' too: measured on a 1 kHz RELIABLE publisher with a reader in another process, unset and
+``SYNCHRONOUS`` run no writer thread, ``RMW_FASTRTPS_PUBLICATION_MODE=ASYNCHRONOUS`` adds one
+(``dds.asyn``, 0.10 core for one topic). With a DDS recorder process on the 15 recorded topics,
+``ASYNCHRONOUS`` cost the composed control process 0.51 more of a core (1.27 against 0.76), and the
+recorder fell behind its history under a 2.5 s CPU hog in 2 of 2 runs, against 0 of 6 synchronous: do not
+set it for lff. KEEP_LAST writers never block on a slow reader in either mode.
 """
 
 from __future__ import annotations
-
-import os
-from collections.abc import MutableMapping
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -41,21 +35,7 @@ __all__ = [
     "RECORDER_SUB_QOS",
     "LATCHED_QOS",
     "DIAGNOSTICS_QOS",
-    "PUBLICATION_MODE_VAR",
-    "configure_middleware",
 ]
-
-PUBLICATION_MODE_VAR = "RMW_FASTRTPS_PUBLICATION_MODE"
-
-
-def configure_middleware(environ: MutableMapping[str, str] | None = None) -> str:
-    """Set lff's middleware defaults in ``environ`` (``os.environ``), before ``rclpy.init``; returns the
-    publication mode in effect. A value the user set is kept (``ASYNCHRONOUS`` restores rmw_fastrtps'
-    own default). Child processes inherit it through the environment. See the module docstring for
-    why lff publishes synchronously."""
-    env = os.environ if environ is None else environ
-    return env.setdefault(PUBLICATION_MODE_VAR, "SYNCHRONOUS")
-
 
 CONTROL_PUB_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST, depth=5000, reliability=ReliabilityPolicy.RELIABLE,

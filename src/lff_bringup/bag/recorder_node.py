@@ -582,8 +582,6 @@ def run(node_factory: Callable[[], RecorderNode], args: list[str] | None = None)
 
     stop = _install_stop_handler()
     # our handler sets the flag; rclpy's own would shut every context down before the bag is finalised
-    from lff_common.qos import configure_middleware
-    configure_middleware()  # Fast DDS publishing synchronously (lff_common.qos)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node: RecorderNode | None = None
     executor = None

@@ -597,8 +597,6 @@ def run_check(plan: Plan, stop: Any, out: Any = sys.stdout) -> int:
     kwargs: dict[str, Any] = {"context": ctx, "args": args}
     if plan.domain_id is not None:
         kwargs["domain_id"] = int(plan.domain_id)
-    from lff_common.qos import configure_middleware
-    configure_middleware()  # Fast DDS publishing synchronously (lff_common.qos)
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO, **kwargs)
     executor = G.make_executor("events", ctx)
     import os

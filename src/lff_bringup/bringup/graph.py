@@ -413,8 +413,6 @@ class ComposedGraph:
         # Signal handlers stay with the caller (bringup installs its own stop flag).
         from rclpy.signals import SignalHandlerOptions
 
-        from lff_common.qos import configure_middleware
-        configure_middleware()  # Fast DDS publishing synchronously (lff_common.qos)
         rclpy.init(signal_handler_options=SignalHandlerOptions.NO, **kwargs)
         self.executor_kind = executor
         self.executor = make_executor(executor, self.context)
@@ -572,8 +570,6 @@ def run_node(argv: Sequence[str] | None = None) -> int:
     from rclpy.executors import ExternalShutdownException
     from rclpy.signals import SignalHandlerOptions
 
-    from lff_common.qos import configure_middleware
-    configure_middleware()  # Fast DDS publishing synchronously (lff_common.qos)
     rclpy.init(args=["lff_node", *ros_args], signal_handler_options=SignalHandlerOptions.NO)
     nodes: dict[str, Any] = {}
     executor = None

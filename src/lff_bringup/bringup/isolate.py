@@ -129,8 +129,6 @@ def run_isolate(state: RunState) -> int:
                               "signal_handler_options": SignalHandlerOptions.NO}
     if plan.domain_id is not None:
         kwargs["domain_id"] = plan.domain_id
-    from lff_common.qos import configure_middleware
-    configure_middleware()  # Fast DDS publishing synchronously (lff_common.qos)
     rclpy.init(**kwargs)
     executor = G.make_executor("events", ctx)
     mon = Monitor(ctx, record_states=want_traces)

@@ -98,8 +98,6 @@ class StateReader:
             kwargs: dict[str, Any] = {}
             if self._domain_id is not None:
                 kwargs["domain_id"] = self._domain_id
-            from lff_common.qos import configure_middleware
-            configure_middleware()  # Fast DDS publishing synchronously (lff_common.qos)
             rclpy.init(args=_ros_argv("lff-console", self._ros_args), context=ctx,
                        signal_handler_options=SignalHandlerOptions.NO, **kwargs)
             node = Node(f"lff_console_{os.getpid()}", context=ctx, start_parameter_services=False,

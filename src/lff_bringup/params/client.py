@@ -944,8 +944,6 @@ class ParamSession:
             args.extend(self._ros_args)
         self.context = Context()
         try:
-            from lff_common.qos import configure_middleware
-            configure_middleware()  # Fast DDS publishing synchronously (lff_common.qos)
             rclpy.init(args=args, context=self.context, domain_id=self._domain_id)
             self.node = Node(
                 self.node_name,
