@@ -475,6 +475,17 @@ def test_forward_delay_of_a_slave_series_that_starts_first():
     assert fwd["rms_m"] < 5e-3, fwd
 
 
+def test_backlog_slack_only_for_loops_that_did_not_keep_time():
+    """The delay band widens by the control subscription's depth in samples only below RMSE_RATE_HZ."""
+    def res(rate_slave: float) -> dict[str, Any]:
+        return {"summary_master": {"nodes": {"master_controller": {"rate_hz": 995.0},
+                                             "master_device_sim": {"rate_hz": 996.0}}},
+                "summary_slave": {"nodes": {"slave": {"rate_hz": rate_slave}}}}
+
+    assert _backlog_slack_s(res(990.0), "quiet") == 0.0
+    assert _backlog_slack_s(res(920.0), "starved") == pytest.approx(10 / 920.0)
+
+
 # Nice level of the graph's processes (LFF_MULTIHOST_NICE, default 0). On a machine shared with other
 # load, e.g. -5 gives the emulated hosts priority, as if they had CPUs of their own; CI runs alone.
 _NICE = int(os.environ.get("LFF_MULTIHOST_NICE", "0") or 0)
@@ -638,6 +649,27 @@ def _require_rates(res: dict[str, Any], label: str) -> None:
                      f"stable {m.get('stable')}")
 
 
+def _backlog_slack_s(res: dict[str, Any], label: str) -> float:
+    """Extra forward delay a run whose loops fell below RMSE_RATE_HZ may show (0 for one that kept time).
+
+    The content-based delay compares x_m at the master with x_cmd as the slave's tick used it. A slave
+    process that falls behind its 1 kHz input takes its samples from the control subscription's history
+    (KEEP_LAST ``CONTROL_SUB_QOS.depth``, the newest kept), so it can use an x_cmd up to that many
+    samples old: depth / rate. CI once: loops at 920-948 Hz for the whole run, the link at 15 ms by the
+    relay's own count, 2 s windows at 16-29 ms, median 22.75 ms (the quiet runs' 15.75-16.75 ms, plus
+    up to 10 samples of backlog)."""
+    from lff_common.qos import CONTROL_SUB_QOS
+
+    rates = _loop_rates(res)
+    slowest = min(rates.values())
+    if slowest >= RMSE_RATE_HZ:
+        return 0.0
+    slack = CONTROL_SUB_QOS.depth / slowest
+    print(f"[multihost] {label}: loops at {({k: round(v) for k, v in rates.items()})} Hz (< {RMSE_RATE_HZ:g}): "
+          f"the forward delay may include {slack * 1e3:.1f} ms of input backlog")
+    return slack
+
+
 def _rmse_comparable(res: dict[str, Any], label: str) -> bool:
     """Whether every 1 kHz loop held RMSE_RATE_HZ (the run already passed :func:`_require_rates`).
 
@@ -786,7 +818,8 @@ def test_split_across_veth(topo, tmp_path):
     assert nft["udp_out"] >= 0.98 * ch["forward"]["forwarded"], (nft, ch["forward"])
     assert nft["udp_in"] >= 0.98 * ch["backward"]["received"], (nft, ch["backward"])
     fwd = forward_delay(res["observe_master"], res["observe_slave"])
-    assert 0.015 - 1e-3 <= fwd["delay_s"] <= 0.015 + 4e-3, fwd  # channel 15 ms + veth + tick phase
+    # channel 15 ms + veth + tick phase (+ the input backlog of loops that did not keep 1 kHz)
+    assert 0.015 - 1e-3 <= fwd["delay_s"] <= 0.015 + 4e-3 + _backlog_slack_s(res, "veth"), fwd
     lo_ref, hi_ref = _offline_band((0.0, 3e-3))
     check = _rmse_comparable(res, "veth")
     ref = _RUNS.get("single_host")
@@ -880,7 +913,7 @@ def test_split_across_delayed_lossy_link(topo, tmp_path, case):
     fwd = forward_delay(res["observe_master"], res["observe_slave"])
     expect = (0.015 if channel_delay is None else channel_delay) + 0.015
     print(f"[multihost] {label} forward delay: {json.dumps(fwd)}")
-    assert expect - 2e-3 <= fwd["delay_s"] <= expect + 5e-3, fwd
+    assert expect - 2e-3 <= fwd["delay_s"] <= expect + 5e-3 + _backlog_slack_s(res, label), fwd
     # offline reference: the default config (channel 15 ms) with extra delay = this live loop's total
     ref = [_offline(e) for e in extras]
     check = _rmse_comparable(res, label)
