@@ -21,6 +21,7 @@ import os
 import shutil
 import signal
 import socket
+import struct
 import subprocess
 import sys
 import threading
@@ -36,8 +37,9 @@ pytest.importorskip("aiohttp")
 pytest.importorskip("foxglove")
 
 from rclpy.context import Context  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.experimental import EventsExecutor  # noqa: E402
 from rclpy.serialization import deserialize_message  # noqa: E402
+from rclpy.task import Future  # noqa: E402
 
 from lff_bringup.console.foxglove_bridge import (  # noqa: E402
     SERVICE_PREFIX,
@@ -84,18 +86,22 @@ def param_value(node: str, name: str) -> float:
 
 
 class Probe:
-    """Every MasterState as raw bytes (decoded on demand, so none is lost to a slow Python callback)."""
+    """Every MasterState, SlaveState and OperatorTarget as raw bytes (decoded on demand, so none is lost to a
+    slow Python callback)."""
 
     def __init__(self) -> None:
         self.ctx = Context()
         rclpy.init(context=self.ctx, domain_id=DOMAIN_ID)
         self.node = rclpy.create_node("lff_foxglove_probe", context=self.ctx)
-        self.raw: list[bytes] = []
+        self.raw_by_topic: dict[str, list[bytes]] = {t: [] for t in STATE_TOPICS}
+        self.raw = self.raw_by_topic["/lff/master/state"]
         self._decoded: dict[int, Any] = {}
         self._n = 0
-        self.node.create_subscription(lff_msgs.MasterState, "/lff/master/state", self.raw.append,
-                                      RECORDER_SUB_QOS, raw=True)
-        self.ex = SingleThreadedExecutor(context=self.ctx)
+        for topic, cls in zip(STATE_TOPICS, (lff_msgs.MasterState, lff_msgs.SlaveState, lff_msgs.OperatorTarget)):
+            self.node.create_subscription(cls, topic, self.raw_by_topic[topic].append, RECORDER_SUB_QOS, raw=True)
+        # C++ dispatch: 3 kHz of raw appends cost this process next to nothing (a SingleThreadedExecutor's
+        # spin_once per message would take a good part of a core from the graph it measures)
+        self.ex = EventsExecutor(context=self.ctx)
         self.ex.add_node(self.node)
         self._stop = False
         self._thread = threading.Thread(target=self._spin, daemon=True)
@@ -104,6 +110,15 @@ class Probe:
     @property
     def last(self) -> Any:
         return deserialize_message(self.raw[-1], lff_msgs.MasterState) if self.raw else None
+
+    def stamps_ns(self, topic: str) -> list[int]:
+        """The header stamps of every message of ``topic`` so far (each type starts with a std_msgs/Header:
+        after the 4-byte CDR encapsulation, int32 sec and uint32 nanosec, little endian here)."""
+        out = []
+        for b in list(self.raw_by_topic[topic]):
+            sec, nsec = struct.unpack_from("<iI", b, 4)
+            out.append(sec * 1_000_000_000 + nsec)
+        return out
 
     @property
     def by_seq(self) -> dict[int, Any]:
@@ -116,7 +131,7 @@ class Probe:
 
     def _spin(self) -> None:
         while not self._stop and self.ctx.ok():
-            self.ex.spin_once(timeout_sec=0.05)
+            self.ex.spin_until_future_complete(Future(), timeout_sec=0.05)
 
     def close(self) -> None:
         self._stop = True
@@ -252,8 +267,15 @@ def test_lists_the_lff_channels_and_sends_every_master_state(rig: Rig) -> None:
     assert n_master == len(in_window) == int(in_window[-1].seq) - int(in_window[0].seq) + 1, (
         n_master, len(in_window), in_window[0].seq, in_window[-1].seq)
     assert graph_hz > 500.0, graph_hz  # the loop ran (its own rate is test_bringup's and the benchmarks')
-    for t in STATE_TOPICS:  # published by the same ticks
-        assert report["counts"].get(t, 0) >= 0.95 * n_master, (t, report["counts"], n_master)
+    # the other state topics: every message the graph published within the client's span of that topic, as
+    # this process's own reader of it counted them (they come from other timers than MasterState: CI once
+    # saw OperatorTarget at 846 msg/s beside MasterState's 1006, so MasterState's count is no measure of it)
+    for t in STATE_TOPICS[1:]:
+        a, b = (int(x) for x in report["window_stamps"][t])
+        published = sum(1 for ns in rig.probe.stamps_ns(t) if a <= ns <= b)
+        print(f"{t}: the client received {report['counts'].get(t, 0)}, the probe saw {published} in its span")
+        assert published > 500 * (b - a) * 1e-9, (t, published, (b - a) * 1e-9)  # the topic flowed
+        assert report["counts"].get(t, 0) >= published, (t, report["counts"], published)
     assert report["counts"].get("/lff/channel/stats", 0) >= 1  # 1 Hz
     # the payloads decode into MasterState (rclpy), seq without a gap, the header stamp as log time
     assert len(kept) > 0.5 * 1000 * window, len(kept)
