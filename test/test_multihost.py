@@ -482,8 +482,8 @@ def test_backlog_slack_only_for_loops_that_did_not_keep_time():
                                              "master_device_sim": {"rate_hz": 996.0}}},
                 "summary_slave": {"nodes": {"slave": {"rate_hz": rate_slave}}}}
 
-    assert _backlog_slack_s(res(990.0), "quiet") == 0.0
-    assert _backlog_slack_s(res(920.0), "starved") == pytest.approx(10 / 920.0)
+    assert _backlog_slack_s(res(990.0), _rmse_comparable(res(990.0), "quiet")) == 0.0
+    assert _backlog_slack_s(res(920.0), _rmse_comparable(res(920.0), "starved")) == pytest.approx(10 / 920.0)
 
 
 # Nice level of the graph's processes (LFF_MULTIHOST_NICE, default 0). On a machine shared with other
@@ -649,8 +649,9 @@ def _require_rates(res: dict[str, Any], label: str) -> None:
                      f"stable {m.get('stable')}")
 
 
-def _backlog_slack_s(res: dict[str, Any], label: str) -> float:
-    """Extra forward delay a run whose loops fell below RMSE_RATE_HZ may show (0 for one that kept time).
+def _backlog_slack_s(res: dict[str, Any], comparable: bool) -> float:
+    """Extra forward delay a run whose loops fell below RMSE_RATE_HZ may show: 0 for one that kept time
+    (``comparable``, from :func:`_rmse_comparable`, which also prints the rates).
 
     The content-based delay compares x_m at the master with x_cmd as the slave's tick used it. A slave
     process that falls behind its 1 kHz input takes its samples from the control subscription's history
@@ -660,14 +661,7 @@ def _backlog_slack_s(res: dict[str, Any], label: str) -> float:
     up to 10 samples of backlog)."""
     from lff_common.qos import CONTROL_SUB_QOS
 
-    rates = _loop_rates(res)
-    slowest = min(rates.values())
-    if slowest >= RMSE_RATE_HZ:
-        return 0.0
-    slack = CONTROL_SUB_QOS.depth / slowest
-    print(f"[multihost] {label}: loops at {({k: round(v) for k, v in rates.items()})} Hz (< {RMSE_RATE_HZ:g}): "
-          f"the forward delay may include {slack * 1e3:.1f} ms of input backlog")
-    return slack
+    return 0.0 if comparable else CONTROL_SUB_QOS.depth / min(_loop_rates(res).values())
 
 
 def _rmse_comparable(res: dict[str, Any], label: str) -> bool:
@@ -817,11 +811,12 @@ def test_split_across_veth(topo, tmp_path):
     assert ch["backward"]["received"] > 4 * 15_000, ch["backward"]
     assert nft["udp_out"] >= 0.98 * ch["forward"]["forwarded"], (nft, ch["forward"])
     assert nft["udp_in"] >= 0.98 * ch["backward"]["received"], (nft, ch["backward"])
+    check = _rmse_comparable(res, "veth")
     fwd = forward_delay(res["observe_master"], res["observe_slave"])
     # channel 15 ms + veth + tick phase (+ the input backlog of loops that did not keep 1 kHz)
-    assert 0.015 - 1e-3 <= fwd["delay_s"] <= 0.015 + 4e-3 + _backlog_slack_s(res, "veth"), fwd
+    slack = _backlog_slack_s(res, check)
+    assert 0.015 - 1e-3 <= fwd["delay_s"] <= 0.015 + 4e-3 + slack, (fwd, slack)
     lo_ref, hi_ref = _offline_band((0.0, 3e-3))
-    check = _rmse_comparable(res, "veth")
     ref = _RUNS.get("single_host")
     check_ref = bool(ref) and _loop_rates(ref) and min(_loop_rates(ref).values()) >= RMSE_RATE_HZ
     for key in ("rmse_free_N", "rmse_contact_N"):
@@ -910,13 +905,14 @@ def test_split_across_delayed_lossy_link(topo, tmp_path, case):
         assert abs(st["delay_mean_s"] - 0.015) < 1e-3 and st["delay_max_s"] <= 0.018 + 1e-6, st
     # the forward delay the slave really lived with (x_cmd vs x_m by stamps, one clock here): channel
     # + link (+ ~1-2 ms of tick phase and DDS)
+    check = _rmse_comparable(res, label)
     fwd = forward_delay(res["observe_master"], res["observe_slave"])
     expect = (0.015 if channel_delay is None else channel_delay) + 0.015
     print(f"[multihost] {label} forward delay: {json.dumps(fwd)}")
-    assert expect - 2e-3 <= fwd["delay_s"] <= expect + 5e-3 + _backlog_slack_s(res, label), fwd
+    slack = _backlog_slack_s(res, check)  # the input backlog of loops that did not keep 1 kHz
+    assert expect - 2e-3 <= fwd["delay_s"] <= expect + 5e-3 + slack, (fwd, slack)
     # offline reference: the default config (channel 15 ms) with extra delay = this live loop's total
     ref = [_offline(e) for e in extras]
-    check = _rmse_comparable(res, label)
     base = _RUNS.get("veth") or _RUNS.get("single_host")
     for key in ("rmse_free_N", "rmse_contact_N"):
         vals = [r[key] for r in ref]
